@@ -1,0 +1,140 @@
+"""Perception: the nearest obstacle point from the depth columns, held in memory (ALGORITHMS.md §3).
+
+The paper's perception [paper]: keep the depth columns inside the usable range (zero means "no
+reading"; readings past 2.7 m are dropped), turn each column into a point in the robot frame,
+reduce them to the single point nearest the robot centre, and hold that point, in world
+coordinates (transformed with the *estimated* pose), until a closer point is seen or for a hold
+time after it leaves the view. Without the hold the robot oscillates: the obstacle leaves the
+narrow 57° view as the robot turns away from it and re-enters it as the robot turns back.
+
+Each column already is the minimum depth over the image rows: the world renders a planar image,
+one first-hit per column (``world/camera.py``). The camera sits at the robot centre, looking along
+the heading.
+
+Hold rule (the paper leaves the details open; this is the choice made here):
+
+- a point held longer than ``hold_time`` after it was last seen is dropped first;
+- when something is in view, its nearest point replaces the held one if it is at least as close
+  to the robot (distance from the current estimated position) or if nothing is held;
+- otherwise the held point is kept, and while anything is in view its time stamp is refreshed:
+  a closer obstacle seen a moment ago is still the one to avoid while the view shows only farther
+  things. The held point therefore expires only after ``hold_time`` with nothing in view (or is
+  superseded as soon as the robot, moving away from it, sees something closer);
+- ``hold_time = 0`` disables the hold: only the current nearest point is returned.
+
+Pure functions of values; no world import (agents read only ``comms`` and numpy).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PerceptionParams:
+    max_range: float = 2.7  # readings past this are dropped [paper] [m]
+    min_range: float = 0.5  # nearer readings are not trusted (Kinect near limit) [m]
+    hold_time: float = 1.0  # memory of the nearest point after it is last seen; 0 disables [s]
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.min_range < self.max_range):
+            raise ValueError(
+                "PerceptionParams needs 0 <= min_range < max_range, "
+                f"got min_range={self.min_range!r}, max_range={self.max_range!r}"
+            )
+        if not self.hold_time >= 0.0:
+            raise ValueError(f"PerceptionParams.hold_time must be >= 0 (0 disables), got {self.hold_time!r}")
+
+
+@dataclass(frozen=True)
+class PerceptionState:
+    """The held obstacle point; the default holds nothing."""
+
+    point: tuple[float, float] | None = None  # held point, world frame [m]
+    t_seen: float = -math.inf  # sim time the held point was last seen or refreshed [s]
+
+
+@dataclass(frozen=True)
+class Detection:
+    """The obstacle point perception reports for this frame."""
+
+    x: float  # world frame [m]
+    y: float  # world frame [m]
+    range: float  # distance from the robot's estimated position [m]
+    t_seen: float  # sim time it was last seen [s]
+    held: bool  # True when it is a remembered point, not this frame's nearest reading
+
+
+def nearest_point(
+    depth: np.ndarray, angles: np.ndarray, axial: bool, params: PerceptionParams
+) -> tuple[float, float] | None:
+    """Nearest valid column as a robot-frame point (x forward, y left) [m], or None.
+
+    depth: (C,) float32 [m], 0 for no reading; axial depth z when ``axial``, else range.
+    angles: (C,) robot-frame column angles [rad] (``comms.camera.column_angles``).
+    """
+    d = np.asarray(depth, dtype=np.float32)
+    a = np.asarray(angles, dtype=np.float64)
+    if d.shape != a.shape or d.ndim != 1:
+        raise ValueError(f"depth and angles must be matching (C,) arrays, got {d.shape} and {a.shape}")
+    # Compare in float32, the type the camera writes, so a reading exactly at a limit stays valid.
+    valid = (d >= np.float32(params.min_range)) & (d <= np.float32(params.max_range)) & (d > 0.0)
+    idx = valid.nonzero()[0]
+    if idx.size == 0:
+        return None
+    v = d[idx].astype(np.float64)
+    if axial:
+        px, py = v, v * np.tan(a[idx])
+    else:
+        px, py = v * np.cos(a[idx]), v * np.sin(a[idx])
+    k = int(np.argmin(px * px + py * py))
+    return float(px[k]), float(py[k])
+
+
+def perceive(
+    state: PerceptionState,
+    depth: np.ndarray,
+    angles: np.ndarray,
+    axial: bool,
+    est_pose: tuple[float, float, float],
+    t: float,
+    params: PerceptionParams,
+) -> tuple[PerceptionState, Detection | None]:
+    """One perception step: the new state and the obstacle point to act on (None when none).
+
+    depth: (C,) float32 [m]; angles: (C,) [rad]; axial: depth is axial z (pinhole) rather than range.
+    est_pose: estimated (x [m], y [m], theta [rad]) world frame; t: sim time [s].
+    """
+    ex, ey, eth = (float(v) for v in est_pose)
+    local = nearest_point(depth, angles, axial, params)
+    seen: tuple[float, float] | None = None
+    if local is not None:
+        c, s = math.cos(eth), math.sin(eth)
+        seen = (ex + c * local[0] - s * local[1], ey + s * local[0] + c * local[1])
+
+    if params.hold_time <= 0.0:
+        if seen is None:
+            return PerceptionState(), None
+        return PerceptionState(), Detection(seen[0], seen[1], math.hypot(*local), t, held=False)
+
+    held = state.point
+    if held is not None and t - state.t_seen > params.hold_time:
+        held = None
+
+    if seen is not None:
+        seen_range = math.hypot(seen[0] - ex, seen[1] - ey)
+        if held is None or seen_range <= math.hypot(held[0] - ex, held[1] - ey):
+            return PerceptionState(seen, t), Detection(seen[0], seen[1], seen_range, t, held=False)
+        # Something farther is in view: the closer held point is still the one to avoid.
+        return PerceptionState(held, t), Detection(
+            held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), t, held=True
+        )
+
+    if held is None:
+        return PerceptionState(), None
+    return PerceptionState(held, state.t_seen), Detection(
+        held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), state.t_seen, held=True
+    )

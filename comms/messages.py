@@ -1,0 +1,314 @@
+"""Message schemas: one frozen, versioned dataclass per topic, strict msgpack codec.
+
+Every message travels as a msgpack map ``{"kind": ..., "v": ..., <field>: <value>, ...}``. Decoding
+is strict (DESIGN.md, "Messages and keys"): unknown kind or version, a missing or extra field, a
+wrong type, a non-finite number or an oversized payload raises :class:`DecodeError`, which callers
+count and drop. Arrays travel as raw little-endian float32 bytes (``depth``, ``points``), never as
+lists.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar, Union
+
+import msgpack
+import numpy as np
+
+MAX_PAYLOAD = 1 << 20  # [bytes] anything larger is rejected before unpacking
+MAX_DEPTH = 8  # nesting limit for free-form (``Json``) fields
+
+Json = Any  # a free-form msgpack value: None, bool, int, finite float, str, bytes, list, dict[str, ...]
+
+
+class DecodeError(ValueError):
+    """A payload that is not a well-formed message of a known kind and version."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason  # a short tag to count rejections by
+
+
+# --------------------------------------------------------------------------- messages
+
+
+@dataclass(frozen=True, slots=True)
+class Sense:
+    """World -> agent, once per tick: on-board sensor readings and peer watermarks."""
+
+    KIND: ClassVar[str] = "sense"
+    VERSION: ClassVar[int] = 1
+    tick: int
+    t: float  # sim time at the start of the tick [s]
+    gyro: float  # mean yaw rate over the last tick [rad/s]
+    compass: float | None  # heading [rad]
+    odo_left: float  # left wheel distance over the last tick [m]
+    odo_right: float  # right wheel distance over the last tick [m]
+    fix: tuple[float, ...] | None  # absolute position fix (x, y) [m], when one is due
+    depth: bytes  # float32 LE, one value per column [m]; 0 = no reading
+    watermarks: dict[str, int]  # peer id -> highest net seq published by the end of tick k-1
+    true_pose: tuple[float, ...] | None = None  # (x, y, heading) [m, m, rad], localization = "truth"
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """Agent -> world, once per tick: the wheel command and the agent's own net sequence."""
+
+    KIND: ClassVar[str] = "cmd"
+    VERSION: ClassVar[int] = 1
+    tick: int
+    v: float  # linear velocity [m/s]
+    w: float  # angular velocity [rad/s]
+    seq: int  # highest net sequence number this agent has published
+    est: tuple[float, ...]  # estimated pose (x, y, heading) [m, m, rad]
+    done: bool  # the controller has converged on the final goal
+    sent: int  # net messages published so far
+    received: int  # peer net messages heard so far (before the loss model)
+    dropped: int  # of those, dropped by the loss model
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """Agent -> peers (lossy): where the sender believes it is."""
+
+    KIND: ClassVar[str] = "pose"
+    VERSION: ClassVar[int] = 1
+    sender: str
+    seq: int
+    t: float  # sim time [s]
+    x: float  # [m]
+    y: float  # [m]
+    theta: float  # [rad]
+    v: float  # [m/s]
+    w: float  # [rad/s]
+    radius: float  # [m]
+
+
+@dataclass(frozen=True, slots=True)
+class Obstacle:
+    """Agent -> peers (lossy): obstacle points the sender saw, world frame."""
+
+    KIND: ClassVar[str] = "obstacle"
+    VERSION: ClassVar[int] = 1
+    sender: str
+    seq: int
+    t: float  # sim time the points were seen [s]
+    points: bytes  # float32 LE, shape (N, 2), world frame [m]
+
+
+@dataclass(frozen=True, slots=True)
+class Telemetry:
+    """Agent -> viewer and recorder: what the agent thinks and plans this tick."""
+
+    KIND: ClassVar[str] = "telemetry"
+    VERSION: ClassVar[int] = 1
+    agent: str
+    tick: int
+    t: float  # [s]
+    data: Json  # estimate, forces, sub-goal, held point, V, ledger counts (see agents.runtime)
+
+
+@dataclass(frozen=True, slots=True)
+class Truth:
+    """World -> viewer and recorder, once per tick: ground truth."""
+
+    KIND: ClassVar[str] = "truth"
+    VERSION: ClassVar[int] = 1
+    tick: int
+    t: float  # [s]
+    poses: dict[str, tuple[float, ...]]  # agent id -> (x, y, heading) [m, m, rad]
+    movers: dict[str, tuple[float, ...]]  # mover id -> (x, y) [m]
+    collisions: tuple[tuple[str, ...], ...]  # contact pairs that began this tick
+
+
+@dataclass(frozen=True, slots=True)
+class RunState:
+    """World -> everyone: the run's phase; ``done`` tells agents to exit."""
+
+    KIND: ClassVar[str] = "state"
+    VERSION: ClassVar[int] = 1
+    phase: str  # "running" | "done"
+    tick: int
+
+
+@dataclass(frozen=True, slots=True)
+class Config:
+    """World -> agent (queryable reply): the agent's configuration and the known map."""
+
+    KIND: ClassVar[str] = "config"
+    VERSION: ClassVar[int] = 1
+    agent: Json  # resolved agent spec, timing, peers and links (world.scenario.agent_config)
+    map: Json  # known map: bounds and mapped shapes (world.maps.KnownMapSpec.to_dict)
+
+
+Message = Sense | Command | Pose | Obstacle | Telemetry | Truth | RunState | Config
+M = TypeVar("M", Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config)
+
+
+# --------------------------------------------------------------------------- arrays
+
+
+def pack_f32(a: np.ndarray) -> bytes:
+    """Raw little-endian float32 bytes of an array (any shape)."""
+    return np.ascontiguousarray(a, dtype="<f4").tobytes()
+
+
+def unpack_f32(b: bytes, cols: int = 1) -> np.ndarray:
+    """Inverse of :func:`pack_f32`; shape (N,) or (N, cols). Non-finite values raise."""
+    if len(b) % (4 * cols):
+        raise DecodeError("bad-array", f"{len(b)} bytes is not a whole number of {cols} float32")
+    a = np.frombuffer(b, dtype="<f4")
+    if not np.isfinite(a).all():
+        raise DecodeError("non-finite", "array holds NaN or infinity")
+    return a.reshape(-1, cols) if cols > 1 else a
+
+
+# --------------------------------------------------------------------------- codec
+
+Check = Callable[[Any, str], Any]
+
+
+def _fail(field: str, want: str, got: Any) -> typing.NoReturn:
+    raise DecodeError("bad-type", f"{field}: expected {want}, got {type(got).__name__}")
+
+
+def _check_float(v: Any, field: str) -> float:
+    if type(v) is float or type(v) is int:
+        if not math.isfinite(v):
+            raise DecodeError("non-finite", f"{field} is {v}")
+        return float(v)
+    _fail(field, "float", v)
+
+
+def _check_int(v: Any, field: str) -> int:
+    if type(v) is int:
+        return v
+    _fail(field, "int", v)
+
+
+def _simple(t: type) -> Check:
+    def check(v: Any, field: str) -> Any:
+        if type(v) is t:
+            return v
+        _fail(field, t.__name__, v)
+
+    return check
+
+
+def _check_json(v: Any, field: str, depth: int = 0) -> Any:
+    if depth > MAX_DEPTH:
+        raise DecodeError("too-deep", f"{field} nests deeper than {MAX_DEPTH}")
+    if v is None or type(v) in (bool, int, str, bytes):
+        return v
+    if type(v) is float:
+        return _check_float(v, field)
+    if type(v) is list:
+        return [_check_json(x, field, depth + 1) for x in v]
+    if type(v) is dict:
+        for key in v:
+            if type(key) is not str:
+                _fail(field, "str keys", key)
+        return {k: _check_json(x, field, depth + 1) for k, x in v.items()}
+    _fail(field, "a msgpack value", v)
+
+
+def _checker(t: Any) -> Check:
+    """Build the strict check-and-convert function for one annotated type."""
+    if t is Any:
+        return _check_json
+    if t is float:
+        return _check_float
+    if t is int:
+        return _check_int
+    if t in (str, bool, bytes):
+        return _simple(t)
+    origin, args = typing.get_origin(t), typing.get_args(t)
+    if origin in (Union, types.UnionType):
+        (inner,) = [a for a in args if a is not type(None)]
+        inner_check = _checker(inner)
+        return lambda v, f: None if v is None else inner_check(v, f)
+    if origin is tuple:
+        item = _checker(args[0])
+
+        def check_tuple(v: Any, f: str) -> tuple[Any, ...]:
+            if type(v) is not list:
+                _fail(f, "array", v)
+            return tuple(item(x, f) for x in v)
+
+        return check_tuple
+    if origin is dict:
+        value = _checker(args[1])
+
+        def check_dict(v: Any, f: str) -> dict[str, Any]:
+            if type(v) is not dict:
+                _fail(f, "map", v)
+            out = {}
+            for key, x in v.items():
+                if type(key) is not str:
+                    _fail(f, "str keys", key)
+                out[key] = value(x, f"{f}.{key}")
+            return out
+
+        return check_dict
+    raise TypeError(f"no codec for type {t!r}")
+
+
+@dataclass(frozen=True)
+class _Schema:
+    cls: type
+    fields: tuple[str, ...]
+    checks: tuple[Check, ...]
+    required: frozenset[str]
+
+
+def _schema(cls: type) -> _Schema:
+    hints = typing.get_type_hints(cls, globalns={**globals(), "Json": Any})
+    fs = [f for f in dataclasses.fields(cls)]
+    required = frozenset(f.name for f in fs if f.default is dataclasses.MISSING)
+    return _Schema(cls, tuple(f.name for f in fs), tuple(_checker(hints[f.name]) for f in fs), required)
+
+
+_SCHEMAS: dict[str, _Schema] = {
+    c.KIND: _schema(c) for c in (Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config)
+}
+
+
+def encode(msg: Message) -> bytes:
+    """msgpack bytes of a message (tuples become arrays)."""
+    body: dict[str, Any] = {"kind": msg.KIND, "v": msg.VERSION}
+    for name in _SCHEMAS[msg.KIND].fields:
+        body[name] = getattr(msg, name)
+    return msgpack.packb(body, use_bin_type=True)
+
+
+def decode(payload: bytes, expect: type[M] | None = None) -> M:
+    """Strictly decode ``payload``; with ``expect``, any other kind is rejected too."""
+    if len(payload) > MAX_PAYLOAD:
+        raise DecodeError("oversized", f"{len(payload)} bytes > {MAX_PAYLOAD}")
+    try:
+        body = msgpack.unpackb(payload, raw=False, strict_map_key=True)
+    except Exception as exc:  # msgpack raises several unrelated types for garbage
+        raise DecodeError("malformed", f"not msgpack ({type(exc).__name__})") from None
+    if type(body) is not dict:
+        raise DecodeError("malformed", f"top level is {type(body).__name__}, not a map")
+    kind, version = body.pop("kind", None), body.pop("v", None)
+    schema = _SCHEMAS.get(kind) if type(kind) is str else None
+    if schema is None:
+        raise DecodeError("unknown-kind", f"kind {kind!r}")
+    if expect is not None and schema.cls is not expect:
+        raise DecodeError("wrong-kind", f"expected {expect.KIND}, got {kind}")
+    if version != schema.cls.VERSION or type(version) is not int:
+        raise DecodeError("bad-version", f"{kind} version {version!r}, expected {schema.cls.VERSION}")
+    extra = body.keys() - set(schema.fields)
+    if extra:
+        raise DecodeError("extra-field", f"{kind}: unexpected {sorted(extra)[:3]}")
+    missing = schema.required - body.keys()
+    if missing:
+        raise DecodeError("missing-field", f"{kind}: missing {sorted(missing)[:3]}")
+    values = {n: chk(body[n], n) for n, chk in zip(schema.fields, schema.checks, strict=True) if n in body}
+    return schema.cls(**values)
