@@ -38,6 +38,7 @@ class PerceptionParams:
     max_range: float = 2.7  # readings past this are dropped [paper] [m]
     min_range: float = 0.5  # nearer readings are not trusted (Kinect near limit) [m]
     hold_time: float = 1.0  # memory of the nearest point after it is last seen; 0 disables [s]
+    same_obstacle: float = 0.3  # a seen point this close to the held one means it is still in view [m]
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.min_range < self.max_range):
@@ -128,9 +129,13 @@ def perceive(
         seen_range = math.hypot(seen[0] - ex, seen[1] - ey)
         if held is None or seen_range <= math.hypot(held[0] - ex, held[1] - ey):
             return PerceptionState(seen, t), Detection(seen[0], seen[1], seen_range, t, held=False)
-        # Something farther is in view: the closer held point is still the one to avoid.
-        return PerceptionState(held, t), Detection(
-            held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), t, held=True
+        # Something farther is in view: the closer held point is still the one to avoid. It
+        # counts as still in view (refreshed) only when the point seen is near it; otherwise a
+        # wall seen farther away would keep a person's old position alive for ever.
+        near = math.hypot(seen[0] - held[0], seen[1] - held[1]) <= params.same_obstacle
+        t_held = t if near else state.t_seen
+        return PerceptionState(held, t_held), Detection(
+            held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), t_held, held=True
         )
 
     if held is None:

@@ -89,13 +89,23 @@ def test_closer_point_replaces_held_one() -> None:
     assert state.point == (det.x, det.y)
 
 
-def test_farther_point_keeps_held_one_and_refreshes_it() -> None:
+def test_farther_point_keeps_held_one_until_hold_time() -> None:
     state, first = perceive(PerceptionState(), _centre(1.0), ANGLES, True, ORIGIN, 0.0, P)
-    far = _centre(2.0)
-    for t in (0.5, 1.0, 1.5, 2.0):  # longer than hold_time: the view keeps refreshing it
+    far = _centre(2.0)  # something else, farther away: the held point is not refreshed by it
+    for t in (0.5, 1.0):
         state, det = perceive(state, far, ANGLES, True, ORIGIN, t, P)
         assert det is not None and det.held
-        assert (det.x, det.y) == (first.x, first.y) and det.t_seen == t
+        assert (det.x, det.y) == (first.x, first.y) and det.t_seen == 0.0
+    state, det = perceive(state, far, ANGLES, True, ORIGIN, 1.5, P)  # past hold_time: the far one
+    assert det is not None and not det.held and det.x == pytest.approx(2.0, abs=0.05)
+
+
+def test_point_near_the_held_one_keeps_it_in_view() -> None:
+    state, first = perceive(PerceptionState(), _centre(1.0), ANGLES, True, ORIGIN, 0.0, P)
+    for t in (0.5, 1.0, 1.5, 2.0):  # longer than hold_time: the same obstacle is still in view
+        state, det = perceive(state, _centre(1.1), ANGLES, True, ORIGIN, t, P)
+        assert det is not None and det.held and det.t_seen == t
+        assert (det.x, det.y) == (first.x, first.y)
 
 
 def test_held_point_compared_from_current_position() -> None:

@@ -56,7 +56,9 @@ class MapGeometry:
         """The mapped shapes, as the plain dict sent to agents (their known map)."""
         return {
             "bounds": list(self.bounds),
-            "polygons": [[list(p) for p in s.points] for s in self.shapes if isinstance(s, Polygon) and s.mapped],
+            "polygons": [
+                [list(p) for p in s.points] for s in self.shapes if isinstance(s, Polygon) and s.mapped
+            ],
             "circles": [[*s.center, s.radius] for s in self.shapes if isinstance(s, Circle) and s.mapped],
         }
 

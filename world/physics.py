@@ -10,6 +10,7 @@ are kinematic bodies placed on their polyline at every tick. Collisions are coun
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -38,11 +39,11 @@ def mover_position(m: MoverSpec, t: float) -> tuple[float, float]:
     """Where a mover is at sim time ``t``: at its first point until ``start_time``, then along
     the polyline at ``speed``; it stops at the end, or starts over when ``loop`` is set."""
     pts = m.path
-    lengths = [math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False)]
+    lengths = [math.dist(a, b) for a, b in itertools.pairwise(pts)]
     total = sum(lengths)
     s = max(0.0, t - m.start_time) * m.speed
     s = s % total if m.loop and total > 0 else min(s, total)
-    for (a, b), seg in zip(zip(pts, pts[1:], strict=False), lengths, strict=True):
+    for (a, b), seg in zip(itertools.pairwise(pts), lengths, strict=True):
         if s <= seg and seg > 0:
             f = s / seg
             return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]))
@@ -175,8 +176,12 @@ class Physics:
 
     def circles(self, exclude: str | None = None) -> np.ndarray:
         """Agents and movers as circles for the camera, shape (K, 3) [x, y, r]."""
-        rows = [(b.position.x, b.position.y, self.radius[aid]) for aid, b in self.bodies.items() if aid != exclude]
-        rows += [(b.position.x, b.position.y, self.movers[mid].radius) for mid, b in self._mover_bodies.items()]
+        rows = [
+            (b.position.x, b.position.y, self.radius[aid]) for aid, b in self.bodies.items() if aid != exclude
+        ]
+        rows += [
+            (b.position.x, b.position.y, self.movers[mid].radius) for mid, b in self._mover_bodies.items()
+        ]
         return np.array(rows, dtype=float).reshape(-1, 3)
 
     def stop(self, aid: str) -> None:

@@ -1,0 +1,97 @@
+"""An agent's configuration, built from the world's config reply (``messages.Config``).
+
+The agent never reads the scenario file: everything it needs arrives over Zenoh, so it can run on
+another host. Planner and controller parameters are validated here by their own factories.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agents.control import ControllerParams, make_controller
+from agents.localization import EkfParams
+from agents.perception import PerceptionParams
+from agents.planning import KnownMap, Planner, make_planner
+from comms.camera import column_angles, depth_is_axial
+from comms.loss import LinkSpec
+
+_EKF_FIELDS = set(EkfParams.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    id: str
+    seed: int
+    dt: float  # [s]
+    duration: float  # [s]
+    peers: tuple[str, ...]
+    start: tuple[float, float, float]
+    goal: tuple[float, float]
+    goal_heading: float | None
+    radius: float  # [m]
+    planner: Planner
+    controller: ControllerParams
+    ekf: EkfParams
+    perception: PerceptionParams
+    angles: np.ndarray  # (C,) column angles [rad]
+    axial: bool
+    localization: str
+    communicates: bool
+    pose_every: int  # publish a pose every this many ticks
+    obstacle_every: int
+    receive: Mapping[str, Mapping[str, LinkSpec]]  # peer -> topic -> link
+    known_map: KnownMap
+    peer_ttl: float = 2.0  # [s] a peer pose older than this is forgotten [choice]
+    obstacle_ttl: float = 2.0  # [s] a shared obstacle older than this is forgotten [choice]
+
+
+def _every(rate: float, dt: float) -> int:
+    return max(1, round(1.0 / (rate * dt))) if rate > 0 else 1 << 30
+
+
+def from_config(agent_cfg: Mapping[str, Any], known_map: Mapping[str, Any]) -> AgentConfig:
+    """Raises ValueError (planner, controller) or KeyError (malformed reply)."""
+    a = agent_cfg["agent"]
+    sensor, noise = a["sensor"], a["noise"]
+    dt = float(agent_cfg["dt"])
+    ekf = EkfParams(**{k: v for k, v in noise.items() if k in _EKF_FIELDS})
+    goal = (float(a["goal"][0]), float(a["goal"][1]))
+    return AgentConfig(
+        id=a["id"],
+        seed=int(agent_cfg["seed"]),
+        dt=dt,
+        duration=float(agent_cfg["duration"]),
+        peers=tuple(agent_cfg["peers"]),
+        start=tuple(float(v) for v in a["start"]),  # type: ignore[arg-type]
+        goal=goal,
+        goal_heading=a.get("goal_heading"),
+        radius=float(a["radius"]),
+        planner=make_planner(a["planner"]),
+        controller=make_controller(a["controller"]),
+        ekf=ekf,
+        perception=PerceptionParams(
+            max_range=sensor["max_range"], min_range=sensor["min_range"], hold_time=sensor["hold_time"]
+        ),
+        angles=column_angles(sensor["fov_deg"], sensor["columns"]),
+        axial=depth_is_axial(sensor["fov_deg"]),
+        localization=a["localization"],
+        communicates=bool(a["communicates"]),
+        pose_every=_every(agent_cfg["rates"]["pose"], dt),
+        obstacle_every=_every(agent_cfg["rates"]["obstacle"], dt),
+        receive={
+            peer: {topic: LinkSpec(**_finite_range(spec)) for topic, spec in topics.items()}
+            for peer, topics in agent_cfg["receive"].items()
+        },
+        known_map=KnownMap.from_dict(known_map),
+    )
+
+
+def _finite_range(spec: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(spec)
+    if out.get("range") is None:
+        out["range"] = float("inf")
+    return out

@@ -1,0 +1,182 @@
+"""The agent's pure step: ``tick(state, sense, inbox, config) -> (state, outputs)``.
+
+Localization -> perception -> knowledge -> planning -> control (DESIGN.md "The agent pipeline").
+No I/O here: ``agents.runtime`` feeds it decoded messages and publishes what it returns, so a
+robot can be stepped in a test with no network.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from agents.config import AgentConfig
+from agents.control import aicardi, lookahead_target
+from agents.localization import EkfState, ekf_init, ekf_step, pose_of
+from agents.perception import Detection, PerceptionState, perceive
+from agents.planning import Plan, PlannerView
+from comms import messages
+
+
+@dataclass(frozen=True)
+class PeerPose:
+    x: float  # [m]
+    y: float  # [m]
+    theta: float  # [rad]
+    radius: float  # [m]
+    seq: int
+    t: float  # sim time the sender stamped [s]
+
+
+@dataclass(frozen=True)
+class SharedPoints:
+    points: np.ndarray  # (N, 2) world frame [m]
+    seq: int
+    t: float  # sim time the sender saw them [s]
+
+
+@dataclass(frozen=True)
+class AgentState:
+    ekf: EkfState
+    perception: PerceptionState = field(default_factory=PerceptionState)
+    planner_memory: Mapping[str, object] | None = None
+    peers: Mapping[str, PeerPose] = field(default_factory=dict)
+    shared: Mapping[str, SharedPoints] = field(default_factory=dict)
+    seq: int = -1  # last net sequence number published
+    done: bool = False
+
+
+@dataclass(frozen=True)
+class Outputs:
+    v: float  # [m/s]
+    w: float  # [rad/s]
+    est: tuple[float, float, float]
+    done: bool
+    net: tuple[messages.Pose | messages.Obstacle, ...]  # to publish this tick, in sequence order
+    plan: Plan | None
+    detection: Detection | None
+    lyapunov: float
+
+
+def initial_state(config: AgentConfig) -> AgentState:
+    return AgentState(ekf=ekf_init(config.start, config.ekf))
+
+
+def _absorb(state: AgentState, inbox: Sequence[messages.Pose | messages.Obstacle]) -> AgentState:
+    peers, shared = dict(state.peers), dict(state.shared)
+    for m in inbox:
+        if isinstance(m, messages.Pose):
+            old = peers.get(m.sender)
+            if old is None or m.seq > old.seq:
+                peers[m.sender] = PeerPose(m.x, m.y, m.theta, m.radius, m.seq, m.t)
+        else:
+            old_s = shared.get(m.sender)
+            if old_s is None or m.seq > old_s.seq:
+                shared[m.sender] = SharedPoints(messages.unpack_f32(m.points, 2), m.seq, m.t)
+    return replace(state, peers=peers, shared=shared)
+
+
+def _forget(state: AgentState, t: float, config: AgentConfig) -> AgentState:
+    peers = {k: p for k, p in state.peers.items() if t - p.t <= config.peer_ttl}
+    shared = {k: s for k, s in state.shared.items() if t - s.t <= config.obstacle_ttl}
+    return replace(state, peers=peers, shared=shared)
+
+
+def _localize(
+    state: AgentState, sense: messages.Sense, config: AgentConfig
+) -> tuple[EkfState, tuple[float, float, float]]:
+    ekf = ekf_step(
+        state.ekf,
+        gyro=sense.gyro,
+        compass=sense.compass,
+        odo_left=sense.odo_left,
+        odo_right=sense.odo_right,
+        fix=(sense.fix[0], sense.fix[1]) if sense.fix else None,
+        dt=config.dt,
+        params=config.ekf,
+    )
+    if config.localization == "truth" and sense.true_pose is not None:
+        return ekf, (sense.true_pose[0], sense.true_pose[1], sense.true_pose[2])
+    return ekf, pose_of(ekf)
+
+
+def tick(
+    state: AgentState,
+    sense: messages.Sense,
+    inbox: Sequence[messages.Pose | messages.Obstacle],
+    config: AgentConfig,
+) -> tuple[AgentState, Outputs]:
+    t = sense.t
+    ekf, est = _localize(state, sense, config)
+    depth = messages.unpack_f32(sense.depth)
+    perception, detection = perceive(
+        state.perception, depth, config.angles, config.axial, est, t, config.perception
+    )
+    state = _forget(_absorb(replace(state, ekf=ekf, perception=perception), inbox), t, config)
+
+    points = [s.points for s in state.shared.values()]
+    if detection is not None:
+        points.append(np.array([[detection.x, detection.y]]))
+    pts = np.vstack(points) if points else np.zeros((0, 2))
+    agents = np.array([[p.x, p.y, p.radius] for _, p in sorted(state.peers.items())]).reshape(-1, 3)
+
+    plan: Plan | None = None
+    goal = (*config.goal, config.goal_heading)
+    v = w = lyap = 0.0
+    done = state.done
+    if not done:
+        view = PlannerView(
+            map=config.known_map,
+            position=(est[0], est[1]),
+            heading=est[2],
+            goal=config.goal,
+            points=pts,
+            agents=agents,
+            memory=state.planner_memory,
+            t=t,
+        )
+        plan = config.planner.plan(view)
+        target = lookahead_target(est, goal, plan.force, config.controller.e_l)
+        out = aicardi(est, target, config.controller)
+        at_goal = target[0] == goal[0] and target[1] == goal[1]
+        done = at_goal and out.converged
+        v, w, lyap = (0.0, 0.0, out.V) if done else (out.v, out.w, out.V)
+        state = replace(state, planner_memory=plan.memory, done=done)
+
+    net: list[messages.Pose | messages.Obstacle] = []
+    seq = state.seq
+    if config.communicates:
+        if sense.tick % config.pose_every == 0:
+            seq += 1
+            net.append(messages.Pose(config.id, seq, t, est[0], est[1], est[2], v, w, config.radius))
+        if detection is not None and sense.tick % config.obstacle_every == 0:
+            seq += 1
+            pt = messages.pack_f32(np.array([[detection.x, detection.y]]))
+            net.append(messages.Obstacle(config.id, seq, detection.t_seen, pt))
+    state = replace(state, seq=seq)
+    return state, Outputs(v, w, est, done, tuple(net), plan, detection, lyap)
+
+
+def telemetry(out: Outputs, state: AgentState) -> dict[str, Any]:
+    """The per-tick telemetry payload (``messages.Telemetry.data``)."""
+    data: dict[str, Any] = {
+        "est": list(out.est),
+        "cmd": [out.v, out.w],
+        "V": out.lyapunov,
+        "done": out.done,
+        "held": [out.detection.x, out.detection.y] if out.detection else None,
+        "peers": {k: [p.x, p.y] for k, p in state.peers.items()},
+    }
+    if out.plan is not None:
+        data["forces"] = {k: list(v) for k, v in out.plan.components.items()}
+        data["force"] = list(out.plan.force)
+        data["subgoal"] = list(out.plan.subgoal)
+    return data
+
+
+def distance(a: tuple[float, float], b: tuple[float, float]) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])

@@ -1,0 +1,185 @@
+"""The ``rasteirinho`` command: run, scenarios, world, agent.
+
+Exit status: 0 the run completed (collisions are a result, not an error); 2 bad input (scenario,
+key, flag); 1 an internal failure; 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+BAD_INPUT = 2
+
+
+def _speed(text: str) -> float | None:
+    if text == "max":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speed takes 'max' or a positive factor, not {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"--speed factor must be positive, not {text!r}")
+    return value
+
+
+def _scenario_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", help="built-in scenario name (see `rasteirinho scenarios`) or a .toml path")
+    p.add_argument("--seed", type=int, help="override the scenario's seed")
+    p.add_argument("--duration", type=float, help="override the simulated time limit [s]")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="override any key by dotted path"
+    )
+    p.add_argument(
+        "--speed", type=_speed, default=None, help="'max' (default) or sim seconds per wall second"
+    )
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="rasteirinho", description="Multi-robot VFF navigation over lossy networks"
+    )
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a scenario: one world and one process per agent")
+    _scenario_args(run)
+    run.add_argument("--out", type=Path, help="output directory (default out/<scenario>-<run id>)")
+    run.add_argument("--quiet", action="store_true", help="no progress bar or table")
+
+    sc = sub.add_parser("scenarios", help="list built-in scenarios, or `scenarios show NAME`")
+    sc.add_argument("action", nargs="?", choices=["show"])
+    sc.add_argument("name", nargs="?")
+
+    w = sub.add_parser("world", help="run only the world process")
+    _scenario_args(w)
+    w.add_argument("--run", required=True, help="run id (the Zenoh key prefix rst/<run>/)")
+    w.add_argument("--listen", default=None, help="Zenoh endpoint to listen on (default tcp/127.0.0.1:7447)")
+    w.add_argument("--result", type=Path, help="write result.json here (atomically)")
+    w.add_argument("--progress", action="store_true", help="print 't <sim time>' lines on stdout")
+    w.add_argument("--zenoh-config", help="a Zenoh JSON5 config file to start from (TLS, access control)")
+
+    a = sub.add_parser("agent", help="run only one agent process")
+    a.add_argument("--run", required=True)
+    a.add_argument("--id", required=True)
+    a.add_argument("--connect", required=True, help="the world's Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
+    a.add_argument("--zenoh-config", help="a Zenoh JSON5 config file to start from")
+    return ap
+
+
+def _overrides(args: argparse.Namespace) -> tuple[str, ...]:
+    extra = []
+    if args.seed is not None:
+        extra.append(f"seed={args.seed}")
+    if args.duration is not None:
+        extra.append(f"duration={args.duration}")
+    return (*args.set, *extra)
+
+
+def _fail(message: str) -> int:
+    print(f"rasteirinho: {message}", file=sys.stderr)
+    return BAD_INPUT
+
+
+def load(args: argparse.Namespace) -> Any:
+    """The scenario, fully validated (planner and controller included); raises ScenarioError."""
+    from experiments.validate import validated
+
+    return validated(args.scenario, _overrides(args))
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from experiments import launcher, report
+    from world.scenario import ScenarioError
+
+    try:
+        scenario = load(args)
+    except ScenarioError as e:
+        return _fail(str(e))
+    req = launcher.RunRequest(source=args.scenario, overrides=_overrides(args), speed=args.speed)
+    out = args.out or Path("out") / f"{scenario.name}-{req.run_id}"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as e:
+        return _fail(f"{out}: cannot write there ({e.strerror}); pass --out DIR with a writable directory")
+    req = launcher.RunRequest(
+        source=args.scenario, overrides=req.overrides, speed=args.speed, run_id=req.run_id, out=out
+    )
+    t0 = time.monotonic()
+    outcome = report.run_with_progress(req, scenario, quiet=args.quiet)
+    if outcome.result is not None and not args.quiet:
+        report.print_result(outcome.result, time.monotonic() - t0, out)
+    if outcome.status != 0:
+        print(f"rasteirinho: run {req.run_id}: {outcome.message}", file=sys.stderr)
+    return outcome.status
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from world.scenario import ScenarioError, builtin_description, builtin_names, builtin_text
+
+    if args.action == "show":
+        if not args.name:
+            return _fail("scenarios show needs a NAME; see `rasteirinho scenarios`")
+        try:
+            print(builtin_text(args.name), end="")
+        except ScenarioError as e:
+            return _fail(str(e))
+        return 0
+    names = builtin_names()
+    width = max((len(n) for n in names), default=0)
+    for n in names:
+        print(f"{n:<{width}}  {builtin_description(n)}")
+    return 0
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    from comms import session
+    from world.runtime import WorldOptions, serve
+    from world.scenario import ScenarioError
+
+    try:
+        scenario = load(args)
+    except ScenarioError as e:
+        return _fail(str(e))
+    listen = args.listen or session.endpoint(session.LOOPBACK, 7447)
+    opts = WorldOptions(
+        run=args.run, listen=listen, speed=args.speed, result=args.result, zenoh_config=args.zenoh_config
+    )
+    last = [0.0]
+
+    def progress(tick: int, t: float) -> None:
+        now = time.monotonic()
+        if now - last[0] > 0.1:
+            last[0] = now
+            print(f"t {t:.3f}", flush=True)
+
+    return serve(scenario, opts, progress if args.progress else None)
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agents.runtime import AgentOptions, serve
+    from comms.keys import check_name
+
+    try:
+        check_name("run", args.run)
+        check_name("agent", args.id)
+    except ValueError as e:
+        return _fail(str(e))
+    return serve(AgentOptions(run=args.run, id=args.id, connect=args.connect, zenoh_config=args.zenoh_config))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    handlers = {"run": cmd_run, "scenarios": cmd_scenarios, "world": cmd_world, "agent": cmd_agent}
+    return handlers[args.command](args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

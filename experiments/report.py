@@ -1,0 +1,70 @@
+"""What a user sees of a run: a rich progress bar while it runs, a metrics table after."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+from rich.table import Table
+
+from experiments import launcher
+from world.scenario import Scenario
+
+console = Console(stderr=True)
+
+
+def run_with_progress(
+    req: launcher.RunRequest, scenario: Scenario, quiet: bool = False
+) -> launcher.RunOutcome:
+    if quiet:
+        return launcher.run(req, scenario)
+    columns = (
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed:.1f}/{task.total:.0f} s sim"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=console, transient=False) as bar:
+        task = bar.add_task(f"{scenario.name} [{req.run_id}]", total=scenario.duration)
+        outcome = launcher.run(req, scenario, on_progress=lambda t: bar.update(task, completed=t))
+        if outcome.result is not None:
+            bar.update(task, completed=outcome.result["sim_time"])
+    return outcome
+
+
+def _fmt(v: object) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def print_result(result: dict[str, Any], elapsed: float, out: Path) -> None:
+    out_console = Console()
+    table = Table(
+        title=f"{result['scenario']} seed {result['seed']}: {result['ticks']} ticks, "
+        f"{result['sim_time']:.1f} s sim in {result['wall_time']:.2f} s wall"
+    )
+    table.add_column("agent")
+    for _, head in launcher.COLUMNS:
+        table.add_column(head, justify="right")
+    table.add_column("net sent/recv/drop", justify="right")
+    for aid, m in result["agents"].items():
+        net = m["net"]
+        table.add_row(
+            aid,
+            *(_fmt(m[c]) for c, _ in launcher.COLUMNS),
+            f"{net['sent']}/{net['received']}/{net['dropped']}",
+        )
+    out_console.print(table)
+    out_console.print(
+        f"collisions {result['collisions']}, late commands {result['late_commands']}, "
+        f"completed {_fmt(result['completed'])}; trajectory sha256 {result['trajectory_sha256'][:16]}…; "
+        f"results in {out / 'result.json'}"
+    )

@@ -1,0 +1,108 @@
+"""Run metrics from ground truth (DESIGN.md "The world"; the seeds' metrics: time, path length,
+clearance, success, IAE, average speed), plus the trajectory hash that pins determinism.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+ARRIVE_RADIUS = 0.2  # [m] true distance to the goal that counts as arrived [choice]
+
+
+@dataclass
+class AgentTrack:
+    """Accumulators for one agent (mutable: owned by the world's metrics)."""
+
+    goal: tuple[float, float]
+    time_to_goal: float | None = None
+    path_length: float = 0.0  # [m]
+    min_clearance: float = math.inf  # rim to nearest static shape [m]
+    min_agent_distance: float = math.inf  # centre to centre [m]
+    collisions: int = 0
+    iae: float = 0.0  # integral of distance to goal [m s]
+    moving_time: float = 0.0  # sim time until arrival or the end [s]
+    loc_sq: float = 0.0  # sum of squared position errors [m^2]
+    loc_n: int = 0
+    net: dict[str, int] = field(default_factory=lambda: {"sent": 0, "received": 0, "dropped": 0})
+    crashed_at: int | None = None
+    last: tuple[float, float, float] | None = None
+
+
+class Metrics:
+    def __init__(self, goals: Mapping[str, tuple[float, float]]) -> None:
+        self.tracks = {aid: AgentTrack(goal=g) for aid, g in goals.items()}
+        self._hash = hashlib.sha256()
+        self.collisions = 0
+        self.ticks = 0
+
+    def record(
+        self,
+        t: float,
+        dt: float,
+        poses: Mapping[str, tuple[float, float, float]],
+        clearances: Mapping[str, float],
+        estimates: Mapping[str, tuple[float, ...]],
+        collisions: Sequence[tuple[str, str]],
+    ) -> None:
+        """Account one tick ending at sim time ``t`` with the true poses after it."""
+        self.ticks += 1
+        ids = sorted(poses)
+        for aid in ids:
+            x, y, th = poses[aid]
+            self._hash.update(struct.pack("<3q", *(round(v * 1e9) for v in (x, y, th))))
+            tr = self.tracks[aid]
+            if tr.last is not None:
+                tr.path_length += math.hypot(x - tr.last[0], y - tr.last[1])
+            tr.last = (x, y, th)
+            dist = math.hypot(x - tr.goal[0], y - tr.goal[1])
+            tr.iae += dist * dt
+            if tr.time_to_goal is None:
+                tr.moving_time += dt
+                if dist <= ARRIVE_RADIUS:
+                    tr.time_to_goal = t
+            tr.min_clearance = min(tr.min_clearance, clearances[aid])
+            if aid in estimates:
+                ex, ey = estimates[aid][0], estimates[aid][1]
+                tr.loc_sq += (ex - x) ** 2 + (ey - y) ** 2
+                tr.loc_n += 1
+        for i, a in enumerate(ids):
+            for b in ids[i + 1 :]:
+                d = math.hypot(poses[a][0] - poses[b][0], poses[a][1] - poses[b][1])
+                self.tracks[a].min_agent_distance = min(self.tracks[a].min_agent_distance, d)
+                self.tracks[b].min_agent_distance = min(self.tracks[b].min_agent_distance, d)
+        for pair in collisions:
+            self.collisions += 1
+            for name in pair:
+                if name in self.tracks:
+                    self.tracks[name].collisions += 1
+
+    @property
+    def trajectory_sha256(self) -> str:
+        return self._hash.hexdigest()
+
+    def agents(self) -> dict[str, dict[str, object]]:
+        out: dict[str, dict[str, object]] = {}
+        for aid, tr in sorted(self.tracks.items()):
+            out[aid] = {
+                "arrived": tr.time_to_goal is not None,
+                "time_to_goal": tr.time_to_goal,
+                "path_length": tr.path_length,
+                "min_clearance": _finite(tr.min_clearance),
+                "min_agent_distance": _finite(tr.min_agent_distance),
+                "collisions": tr.collisions,
+                "iae": tr.iae,
+                "avg_speed": tr.path_length / tr.moving_time if tr.moving_time > 0 else 0.0,
+                "loc_rmse": math.sqrt(tr.loc_sq / tr.loc_n) if tr.loc_n else None,
+                "net": dict(tr.net),
+                "crashed_at": tr.crashed_at,
+                "final_pose": list(tr.last) if tr.last else None,
+            }
+        return out
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None

@@ -1,0 +1,237 @@
+"""The world process: the lockstep clock over Zenoh (DESIGN.md "Time: lockstep by default").
+
+Per tick k: publish one ``Sense`` per live agent (with every peer's watermark: the highest net
+sequence it had published by the end of tick k-1), wait for every live agent's ``Command`` for
+tick k (bounded; a late agent keeps its last command and is counted), step the physics, publish
+the truth. The config queryable serves each agent its configuration and the known map.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from comms import messages, session
+from comms.keys import Keys
+from world.scenario import Scenario, agent_config, scenario_to_dict
+from world.sim import CommandIn, Sim
+
+STOP = CommandIn(0.0, 0.0, (), False)
+
+
+@dataclass(frozen=True)
+class WorldOptions:
+    run: str
+    listen: str  # Zenoh endpoint, e.g. tcp/127.0.0.1:7447
+    speed: float | None = None  # sim seconds per wall second; None = as fast as the lockstep allows
+    result: Path | None = None
+    lockstep_timeout: float = 5.0  # [s] wall time to wait for a command before counting it late
+    join_timeout: float = 60.0  # [s] wall time to wait for every agent to join
+    multicast: bool = False
+    zenoh_config: str | None = None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` so that a crash leaves either the old file or the new one, never half."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class WorldRuntime:
+    def __init__(self, scenario: Scenario, opts: WorldOptions) -> None:
+        self.scenario, self.opts = scenario, opts
+        self.keys = Keys(opts.run)
+        self.sim = Sim(scenario)
+        self.ids = [a.id for a in scenario.agents]
+        self._cmds: queue.Queue[tuple[str, bytes]] = queue.Queue()
+        self._alive: set[str] = set()
+        self._alive_lock = threading.Lock()
+        self._joined = threading.Event()
+        self.rejected: dict[str, int] = {}
+        self.late_commands = 0
+        self._stop = threading.Event()
+
+    # -- callbacks (Zenoh threads)
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        self._cmds.put((Keys.last_chunk(str(sample.key_expr)), sample.payload.to_bytes()))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        aid = Keys.last_chunk(str(sample.key_expr))
+        with self._alive_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._alive.add(aid)
+            else:
+                self._alive.discard(aid)
+            if all(a in self._alive for a in self.ids):
+                self._joined.set()
+
+    def _on_config(self, query: zenoh.Query) -> None:
+        aid = Keys.last_chunk(str(query.key_expr))
+        if aid not in self.ids:
+            return
+        reply = messages.Config(agent=agent_config(self.scenario, aid), map=self.sim.geometry.known())
+        query.reply(self.keys.config(aid), messages.encode(reply))
+
+    def _count(self, reason: str) -> None:
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    # -- the loop
+
+    def run(self, on_tick: Callable[[int, float], None] | None = None) -> dict[str, Any]:
+        opts, keys = self.opts, self.keys
+        z = session.open_world_session(opts.listen, opts.multicast, opts.zenoh_config)
+        wall0 = time.monotonic()
+        completed = False
+        try:
+            z.declare_queryable(f"{keys.prefix}/config/*", self._on_config)
+            z.declare_subscriber(keys.all_cmd, self._on_cmd)
+            z.liveliness().declare_subscriber(keys.all_alive("agent"), self._on_alive, history=True)
+            token = z.liveliness().declare_token(keys.alive("world", "main"))
+            block = zenoh.CongestionControl.BLOCK
+            sense_pub = {a: z.declare_publisher(keys.sense(a), congestion_control=block) for a in self.ids}
+            truth_pub = z.declare_publisher(keys.truth)
+            state_pub = z.declare_publisher(keys.state, congestion_control=block)
+            if not self._wait(self._joined, opts.join_timeout):
+                raise RuntimeError(f"not every agent joined within {opts.join_timeout:.0f} s")
+            wall0 = time.monotonic()
+            self._loop(sense_pub, truth_pub, on_tick)
+            completed = not self._stop.is_set()
+            state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
+            self._wait_agents_gone(3.0)
+            token.undeclare()
+        finally:
+            result = self.result(completed, time.monotonic() - wall0)
+            if opts.result is not None:
+                write_atomic(opts.result, json.dumps(result, indent=2, sort_keys=True))
+            z.close()
+        return result
+
+    def _wait(self, event: threading.Event, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not event.is_set():
+            if self._stop.is_set() or time.monotonic() > deadline:
+                return False
+            event.wait(0.05)
+        return True
+
+    def _wait_agents_gone(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._alive_lock:
+                if not self._alive:
+                    return
+            time.sleep(0.02)
+
+    def _loop(self, sense_pub: dict[str, zenoh.Publisher], truth_pub: zenoh.Publisher, on_tick: Any) -> None:
+        sim, dt = self.sim, self.sim.dt
+        n_ticks = round(self.scenario.duration / dt)
+        seqs = {a: -1 for a in self.ids}  # net watermark per agent, from its last command
+        last = {a: STOP for a in self.ids}
+        pace0 = time.monotonic()
+        while sim.tick < n_ticks and not self._stop.is_set():
+            k = sim.tick
+            for a in self.ids:
+                wm = {p: seqs[p] for p in self.ids if p != a}
+                sense_pub[a].put(messages.encode(sim.sense(a, wm)))
+            got = self._collect(k, seqs, last)
+            for a in self.ids:
+                if a not in got:
+                    self.late_commands += 1
+            collisions = sim.step(last)
+            truth = messages.Truth(
+                tick=sim.tick,
+                t=sim.t,
+                poses=sim.physics.poses(),
+                movers=sim.physics.mover_positions(),
+                collisions=tuple(collisions),
+            )
+            truth_pub.put(messages.encode(truth))
+            if on_tick is not None:
+                on_tick(sim.tick, sim.t)
+            if all(last[a].done for a in self.ids):
+                break
+            if self.opts.speed is not None:
+                lag = pace0 + sim.t / self.opts.speed - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+
+    def _collect(self, k: int, seqs: dict[str, int], last: dict[str, CommandIn]) -> set[str]:
+        """Wait for every agent's command for tick ``k``; returns who answered in time."""
+        got: set[str] = set()
+        deadline = time.monotonic() + self.opts.lockstep_timeout
+        while len(got) < len(self.ids):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or self._stop.is_set():
+                break
+            try:
+                aid, payload = self._cmds.get(timeout=min(remaining, 0.1))
+            except queue.Empty:
+                continue
+            if aid not in seqs:
+                self._count("unknown-agent")
+                continue
+            try:
+                cmd = messages.decode(payload, messages.Command)
+            except messages.DecodeError as e:
+                self._count(e.reason)
+                continue
+            if cmd.tick != k:
+                self._count("stale-tick" if cmd.tick < k else "future-tick")
+                continue
+            seqs[aid] = cmd.seq
+            last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
+            net = self.sim.metrics.tracks[aid].net
+            net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
+            got.add(aid)
+        return got
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def result(self, completed: bool, wall_time: float) -> dict[str, Any]:
+        m = self.sim.metrics
+        return {
+            "run": self.opts.run,
+            "scenario": self.scenario.name,
+            "seed": self.scenario.seed,
+            "completed": completed,
+            "sim_time": self.sim.t,
+            "ticks": self.sim.tick,
+            "wall_time": wall_time,
+            "ticks_per_s": self.sim.tick / wall_time if wall_time > 0 else None,
+            "collisions": m.collisions,
+            "late_commands": self.late_commands,
+            "rejected": dict(self.rejected),
+            "trajectory_sha256": m.trajectory_sha256,
+            "agents": m.agents(),
+            "config": scenario_to_dict(self.scenario),
+        }
+
+
+def serve(scenario: Scenario, opts: WorldOptions, on_tick: Callable[[int, float], None] | None = None) -> int:
+    """Run the world until the scenario ends; SIGINT/SIGTERM stop it cleanly. Exit status."""
+    rt = WorldRuntime(scenario, opts)
+
+    def handler(signum: int, frame: object) -> None:
+        rt.stop()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    result = rt.run(on_tick)
+    return 0 if result["completed"] else 1
