@@ -28,6 +28,7 @@ Pure functions of values; no world import (agents read only ``comms`` and numpy)
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,7 @@ class PerceptionParams:
     min_range: float = 0.5  # nearer readings are not trusted (Kinect near limit) [m]
     hold_time: float = 1.0  # memory of the nearest point after it is last seen; 0 disables [s]
     same_obstacle: float = 0.3  # a seen point this close to the held one means it is still in view [m]
+    map_margin: float = 0.25  # points this close to the known map are the map itself, not obstacles [m]
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.min_range < self.max_range):
@@ -69,13 +71,24 @@ class Detection:
     held: bool  # True when it is a remembered point, not this frame's nearest reading
 
 
+KnownDistance = Callable[[np.ndarray], np.ndarray]  # (N, 2) world points -> (N,) distance to the map [m]
+
+
 def nearest_point(
-    depth: np.ndarray, angles: np.ndarray, axial: bool, params: PerceptionParams
+    depth: np.ndarray,
+    angles: np.ndarray,
+    axial: bool,
+    params: PerceptionParams,
+    est_pose: tuple[float, float, float] | None = None,
+    known: KnownDistance | None = None,
 ) -> tuple[float, float] | None:
     """Nearest valid column as a robot-frame point (x forward, y left) [m], or None.
 
     depth: (C,) float32 [m], 0 for no reading; axial depth z when ``axial``, else range.
     angles: (C,) robot-frame column angles [rad] (``comms.camera.column_angles``).
+    known: with ``est_pose``, points within ``params.map_margin`` of the known map are dropped
+    first: the camera reports what the map does not already hold (our choice; the map's own
+    repulsion covers walls, and counting them twice would double it).
     """
     d = np.asarray(depth, dtype=np.float32)
     a = np.asarray(angles, dtype=np.float64)
@@ -91,6 +104,14 @@ def nearest_point(
         px, py = v, v * np.tan(a[idx])
     else:
         px, py = v * np.cos(a[idx]), v * np.sin(a[idx])
+    if known is not None and est_pose is not None:
+        ex, ey, eth = est_pose
+        c, s = math.cos(eth), math.sin(eth)
+        world = np.column_stack((ex + c * px - s * py, ey + s * px + c * py))
+        keep = known(world) > params.map_margin
+        if not keep.any():
+            return None
+        px, py = px[keep], py[keep]
     k = int(np.argmin(px * px + py * py))
     return float(px[k]), float(py[k])
 
@@ -103,6 +124,7 @@ def perceive(
     est_pose: tuple[float, float, float],
     t: float,
     params: PerceptionParams,
+    known: KnownDistance | None = None,
 ) -> tuple[PerceptionState, Detection | None]:
     """One perception step: the new state and the obstacle point to act on (None when none).
 
@@ -110,7 +132,7 @@ def perceive(
     est_pose: estimated (x [m], y [m], theta [rad]) world frame; t: sim time [s].
     """
     ex, ey, eth = (float(v) for v in est_pose)
-    local = nearest_point(depth, angles, axial, params)
+    local = nearest_point(depth, angles, axial, params, (ex, ey, eth), known)
     seen: tuple[float, float] | None = None
     if local is not None:
         c, s = math.cos(eth), math.sin(eth)

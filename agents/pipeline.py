@@ -7,7 +7,6 @@ robot can be stepped in a test with no network.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -114,7 +113,14 @@ def tick(
     ekf, est = _localize(state, sense, config)
     depth = messages.unpack_f32(sense.depth)
     perception, detection = perceive(
-        state.perception, depth, config.angles, config.axial, est, t, config.perception
+        state.perception,
+        depth,
+        config.angles,
+        config.axial,
+        est,
+        t,
+        config.perception,
+        config.known_map.distances,
     )
     state = _forget(_absorb(replace(state, ekf=ekf, perception=perception), inbox), t, config)
 
@@ -176,7 +182,3 @@ def telemetry(out: Outputs, state: AgentState) -> dict[str, Any]:
         data["force"] = list(out.plan.force)
         data["subgoal"] = list(out.plan.subgoal)
     return data
-
-
-def distance(a: tuple[float, float], b: tuple[float, float]) -> float:
-    return math.hypot(a[0] - b[0], a[1] - b[1])

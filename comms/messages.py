@@ -1,6 +1,6 @@
 """Message schemas: one frozen, versioned dataclass per topic, strict msgpack codec.
 
-Every message travels as a msgpack map ``{"kind": ..., "v": ..., <field>: <value>, ...}``. Decoding
+Every message travels as a msgpack map ``{"kind": ..., "version": ..., <field>: <value>, ...}``. Decoding
 is strict (DESIGN.md, "Messages and keys"): unknown kind or version, a missing or extra field, a
 wrong type, a non-finite number or an oversized payload raises :class:`DecodeError`, which callers
 count and drop. Arrays travel as raw little-endian float32 bytes (``depth``, ``points``), never as
@@ -280,7 +280,7 @@ _SCHEMAS: dict[str, _Schema] = {
 
 def encode(msg: Message) -> bytes:
     """msgpack bytes of a message (tuples become arrays)."""
-    body: dict[str, Any] = {"kind": msg.KIND, "v": msg.VERSION}
+    body: dict[str, Any] = {"kind": msg.KIND, "version": msg.VERSION}
     for name in _SCHEMAS[msg.KIND].fields:
         body[name] = getattr(msg, name)
     return msgpack.packb(body, use_bin_type=True)
@@ -296,7 +296,7 @@ def decode(payload: bytes, expect: type[M] | None = None) -> M:
         raise DecodeError("malformed", f"not msgpack ({type(exc).__name__})") from None
     if type(body) is not dict:
         raise DecodeError("malformed", f"top level is {type(body).__name__}, not a map")
-    kind, version = body.pop("kind", None), body.pop("v", None)
+    kind, version = body.pop("kind", None), body.pop("version", None)
     schema = _SCHEMAS.get(kind) if type(kind) is str else None
     if schema is None:
         raise DecodeError("unknown-kind", f"kind {kind!r}")

@@ -50,6 +50,9 @@ def parser() -> argparse.ArgumentParser:
     _scenario_args(run)
     run.add_argument("--out", type=Path, help="output directory (default out/<scenario>-<run id>)")
     run.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    run.add_argument("--viewer", action="store_true", help="spawn the native Rerun viewer")
+    run.add_argument("--web", action="store_true", help="serve the Rerun web viewer on localhost")
+    run.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun recording")
 
     sc = sub.add_parser("scenarios", help="list built-in scenarios, or `scenarios show NAME`")
     sc.add_argument("action", nargs="?", choices=["show"])
@@ -62,6 +65,18 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--result", type=Path, help="write result.json here (atomically)")
     w.add_argument("--progress", action="store_true", help="print 't <sim time>' lines on stdout")
     w.add_argument("--zenoh-config", help="a Zenoh JSON5 config file to start from (TLS, access control)")
+    w.add_argument("--observers", type=int, default=0, help="wait for this many viewer bridges to join")
+
+    sw = sub.add_parser("sweep", help="run a grid of --set values x seeds; means and 95%% CIs")
+    sw.add_argument("scenario", help="built-in scenario name or a .toml path")
+    sw.add_argument(
+        "--set", action="append", default=[], metavar="KEY=V1,V2,...", help="a swept key and its values"
+    )
+    sw.add_argument("--seeds", type=int, required=True, help="runs per grid point (seeds S .. S+N-1)")
+    sw.add_argument("--seed-base", type=int, default=0, help="first seed S (default 0)")
+    sw.add_argument("--jobs", type=int, default=1, help="runs in parallel (default 1)")
+    sw.add_argument("--out", type=Path, required=True, help="sweep directory (rerun with it to resume)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar or table")
 
     a = sub.add_parser("agent", help="run only one agent process")
     a.add_argument("--run", required=True)
@@ -109,8 +124,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         probe.unlink()
     except OSError as e:
         return _fail(f"{out}: cannot write there ({e.strerror}); pass --out DIR with a writable directory")
+    viz: list[str] = []
+    if args.viewer:
+        viz.append("--viewer")
+    if args.web:
+        viz.append("--web")
+    if args.save:
+        viz += ["--save", str(args.save.resolve())]
     req = launcher.RunRequest(
-        source=args.scenario, overrides=req.overrides, speed=args.speed, run_id=req.run_id, out=out
+        source=args.scenario,
+        overrides=req.overrides,
+        speed=args.speed,
+        run_id=req.run_id,
+        out=out,
+        viz_args=tuple(viz),
     )
     t0 = time.monotonic()
     outcome = report.run_with_progress(req, scenario, quiet=args.quiet)
@@ -150,7 +177,12 @@ def cmd_world(args: argparse.Namespace) -> int:
         return _fail(str(e))
     listen = args.listen or session.endpoint(session.LOOPBACK, 7447)
     opts = WorldOptions(
-        run=args.run, listen=listen, speed=args.speed, result=args.result, zenoh_config=args.zenoh_config
+        run=args.run,
+        listen=listen,
+        speed=args.speed,
+        result=args.result,
+        zenoh_config=args.zenoh_config,
+        observers=args.observers,
     )
     last = [0.0]
 
@@ -175,9 +207,30 @@ def cmd_agent(args: argparse.Namespace) -> int:
     return serve(AgentOptions(run=args.run, id=args.id, connect=args.connect, zenoh_config=args.zenoh_config))
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from experiments.sweep import SweepSpec, run_sweep
+
+    spec = SweepSpec(
+        source=args.scenario,
+        sets=tuple(args.set),
+        seeds=args.seeds,
+        seed_base=args.seed_base,
+        jobs=args.jobs,
+        out=args.out,
+        quiet=args.quiet,
+    )
+    return run_sweep(spec)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    handlers = {"run": cmd_run, "scenarios": cmd_scenarios, "world": cmd_world, "agent": cmd_agent}
+    handlers = {
+        "run": cmd_run,
+        "scenarios": cmd_scenarios,
+        "world": cmd_world,
+        "agent": cmd_agent,
+        "sweep": cmd_sweep,
+    }
     return handlers[args.command](args)
 
 

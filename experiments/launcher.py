@@ -43,6 +43,7 @@ class RunRequest:
     run_id: str = field(default_factory=lambda: "r" + secrets.token_hex(4))
     host: str = session.LOOPBACK
     extra_world_args: tuple[str, ...] = ()
+    viz_args: tuple[str, ...] = ()  # when given, a viewer bridge runs with these flags (viz.bridge)
 
 
 @dataclass
@@ -92,6 +93,10 @@ class Launch:
         if r.speed is not None:
             world_args += ["--speed", str(r.speed)]
         world_args += list(r.extra_world_args)
+        if r.viz_args:
+            world_args += ["--observers", "1"]
+            bridge = [sys.executable, "-m", "viz.bridge", "--run", r.run_id, "--connect", self.endpoint]
+            self._spawn("viz", [*bridge, *r.viz_args])
         world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
         for a in self.scenario.agents:
             self._spawn(

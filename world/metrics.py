@@ -65,7 +65,7 @@ class Metrics:
                 if dist <= ARRIVE_RADIUS:
                     tr.time_to_goal = t
             tr.min_clearance = min(tr.min_clearance, clearances[aid])
-            if aid in estimates:
+            if len(estimates.get(aid, ())) >= 2:
                 ex, ey = estimates[aid][0], estimates[aid][1]
                 tr.loc_sq += (ex - x) ** 2 + (ey - y) ** 2
                 tr.loc_n += 1

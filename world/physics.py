@@ -25,7 +25,8 @@ AGENT, STATIC, MOVER = 1, 2, 3
 MASS = 3.0  # [kg] robot body
 MAX_FORCE = 60.0  # [N] bounded traction of the pivot joint
 MAX_TORQUE = 10.0  # [N m] bounded torque of the gear joint
-STATIC_FILTER = pymunk.ShapeFilter(categories=0b1)
+STATIC_FILTER = pymunk.ShapeFilter(categories=0b1)  # what static shapes are
+STATIC_ONLY = pymunk.ShapeFilter(mask=0b1)  # a query that sees only static shapes
 
 
 @dataclass(frozen=True)
@@ -171,7 +172,7 @@ class Physics:
     def clearance(self, aid: str, max_distance: float = 5.0) -> float:
         """Gap between the robot's rim and the nearest static shape [m] (<= max_distance)."""
         b = self.bodies[aid]
-        hit = self.space.point_query_nearest(b.position, max_distance, STATIC_FILTER)
+        hit = self.space.point_query_nearest(b.position, max_distance, STATIC_ONLY)
         return (hit.distance if hit else max_distance) - self.radius[aid]
 
     def circles(self, exclude: str | None = None) -> np.ndarray:

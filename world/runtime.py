@@ -39,6 +39,7 @@ class WorldOptions:
     join_timeout: float = 60.0  # [s] wall time to wait for every agent to join
     multicast: bool = False
     zenoh_config: str | None = None
+    observers: int = 0  # viewer bridges to wait for (alive/viewer/*) before the first tick
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -62,8 +63,13 @@ class WorldRuntime:
         self._alive: set[str] = set()
         self._alive_lock = threading.Lock()
         self._joined = threading.Event()
+        self._viewers: set[str] = set()
+        self._viewers_joined = threading.Event()
         self.rejected: dict[str, int] = {}
         self.late_commands = 0
+        # wall time per phase of the loop [s]: sensors+cameras+publish, waiting for commands
+        # (the agents' pipelines and the messaging), physics+metrics
+        self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0}
         self._stop = threading.Event()
 
     # -- callbacks (Zenoh threads)
@@ -80,6 +86,14 @@ class WorldRuntime:
                 self._alive.discard(aid)
             if all(a in self._alive for a in self.ids):
                 self._joined.set()
+
+    def _on_viewer(self, sample: zenoh.Sample) -> None:
+        vid = Keys.last_chunk(str(sample.key_expr))
+        with self._alive_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._viewers.add(vid)
+            if len(self._viewers) >= self.opts.observers:
+                self._viewers_joined.set()
 
     def _on_config(self, query: zenoh.Query) -> None:
         aid = Keys.last_chunk(str(query.key_expr))
@@ -107,8 +121,14 @@ class WorldRuntime:
             sense_pub = {a: z.declare_publisher(keys.sense(a), congestion_control=block) for a in self.ids}
             truth_pub = z.declare_publisher(keys.truth)
             state_pub = z.declare_publisher(keys.state, congestion_control=block)
+            if opts.observers:
+                z.liveliness().declare_subscriber(keys.all_alive("viewer"), self._on_viewer, history=True)
+            else:
+                self._viewers_joined.set()
             if not self._wait(self._joined, opts.join_timeout):
                 raise RuntimeError(f"not every agent joined within {opts.join_timeout:.0f} s")
+            if not self._wait(self._viewers_joined, opts.join_timeout):
+                raise RuntimeError(f"the viewer bridge did not join within {opts.join_timeout:.0f} s")
             wall0 = time.monotonic()
             self._loop(sense_pub, truth_pub, on_tick)
             completed = not self._stop.is_set()
@@ -144,16 +164,24 @@ class WorldRuntime:
         seqs = {a: -1 for a in self.ids}  # net watermark per agent, from its last command
         last = {a: STOP for a in self.ids}
         pace0 = time.monotonic()
+        clock = time.perf_counter
         while sim.tick < n_ticks and not self._stop.is_set():
             k = sim.tick
+            t0 = clock()
             for a in self.ids:
                 wm = {p: seqs[p] for p in self.ids if p != a}
                 sense_pub[a].put(messages.encode(sim.sense(a, wm)))
+            t1 = clock()
             got = self._collect(k, seqs, last)
             for a in self.ids:
                 if a not in got:
                     self.late_commands += 1
+            t2 = clock()
             collisions = sim.step(last)
+            t3 = clock()
+            self.timing["sense"] += t1 - t0
+            self.timing["wait"] += t2 - t1
+            self.timing["physics"] += t3 - t2
             truth = messages.Truth(
                 tick=sim.tick,
                 t=sim.t,
@@ -217,6 +245,7 @@ class WorldRuntime:
             "ticks_per_s": self.sim.tick / wall_time if wall_time > 0 else None,
             "collisions": m.collisions,
             "late_commands": self.late_commands,
+            "timing": {k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
             "rejected": dict(self.rejected),
             "trajectory_sha256": m.trajectory_sha256,
             "agents": m.agents(),
