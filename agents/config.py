@@ -45,6 +45,8 @@ class AgentConfig:
     obstacle_every: int
     receive: Mapping[str, Mapping[str, LinkSpec]]  # peer -> topic -> link
     known_map: KnownMap
+    silent_when_done: bool = True  # the paper's agent program ends at its goal: it stops sending
+    resume_seq: int = -1  # on a rejoin: the last net sequence the world saw from this agent
     peer_ttl: float = 2.0  # [s] a peer pose older than this is forgotten [choice]
     obstacle_ttl: float = 2.0  # [s] a shared obstacle older than this is forgotten [choice]
 
@@ -60,13 +62,16 @@ def from_config(agent_cfg: Mapping[str, Any], known_map: Mapping[str, Any]) -> A
     dt = float(agent_cfg["dt"])
     ekf = EkfParams(**{k: v for k, v in noise.items() if k in _EKF_FIELDS})
     goal = (float(a["goal"][0]), float(a["goal"][1]))
+    resume = agent_cfg.get("resume")  # present when the agent (re)joins a run already under way
+    start = resume["pose"] if resume else a["start"]
     return AgentConfig(
         id=a["id"],
         seed=int(agent_cfg["seed"]),
         dt=dt,
         duration=float(agent_cfg["duration"]),
         peers=tuple(agent_cfg["peers"]),
-        start=tuple(float(v) for v in a["start"]),  # type: ignore[arg-type]
+        start=tuple(float(v) for v in start),  # type: ignore[arg-type]
+        resume_seq=int(resume["seq"]) if resume else -1,
         goal=goal,
         goal_heading=a.get("goal_heading"),
         radius=float(a["radius"]),

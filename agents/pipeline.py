@@ -7,7 +7,7 @@ robot can be stepped in a test with no network.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -62,7 +62,7 @@ class Outputs:
 
 
 def initial_state(config: AgentConfig) -> AgentState:
-    return AgentState(ekf=ekf_init(config.start, config.ekf))
+    return AgentState(ekf=ekf_init(config.start, config.ekf), seq=config.resume_seq)
 
 
 def _absorb(state: AgentState, inbox: Sequence[messages.Pose | messages.Obstacle]) -> AgentState:
@@ -103,6 +103,22 @@ def _localize(
     return ekf, pose_of(ekf)
 
 
+def _known(state: AgentState, config: AgentConfig) -> Callable[[np.ndarray], np.ndarray]:
+    """Distance from camera points to what the agent already knows: the map and its peers' bodies.
+    A point on a peer that is reporting its pose is that peer (repelled as an agent), not an
+    unknown obstacle; when its messages stop, the camera is what still sees it."""
+    peers = np.array([[p.x, p.y, p.radius] for p in state.peers.values()]).reshape(-1, 3)
+    distances = config.known_map.distances
+    if not len(peers):
+        return distances
+
+    def known(points: np.ndarray) -> np.ndarray:
+        d = np.hypot(points[:, None, 0] - peers[None, :, 0], points[:, None, 1] - peers[None, :, 1])
+        return np.minimum(distances(points), (d - peers[None, :, 2]).min(axis=1))
+
+    return known
+
+
 def tick(
     state: AgentState,
     sense: messages.Sense,
@@ -111,18 +127,12 @@ def tick(
 ) -> tuple[AgentState, Outputs]:
     t = sense.t
     ekf, est = _localize(state, sense, config)
+    state = _forget(_absorb(replace(state, ekf=ekf), inbox), t, config)
     depth = messages.unpack_f32(sense.depth)
     perception, detection = perceive(
-        state.perception,
-        depth,
-        config.angles,
-        config.axial,
-        est,
-        t,
-        config.perception,
-        config.known_map.distances,
+        state.perception, depth, config.angles, config.axial, est, t, config.perception, _known(state, config)
     )
-    state = _forget(_absorb(replace(state, ekf=ekf, perception=perception), inbox), t, config)
+    state = replace(state, perception=perception)
 
     points = [s.points for s in state.shared.values()]
     if detection is not None:
@@ -155,7 +165,7 @@ def tick(
 
     net: list[messages.Pose | messages.Obstacle] = []
     seq = state.seq
-    if config.communicates:
+    if config.communicates and not (done and config.silent_when_done):
         if sense.tick % config.pose_every == 0:
             seq += 1
             net.append(messages.Pose(config.id, seq, t, est[0], est[1], est[2], v, w, config.radius))

@@ -115,6 +115,7 @@ class AgentRuntime:
         self.ledger = Ledger()
         self.rejected: dict[str, int] = {}
         self.watermark_timeouts = 0
+        self.skipped_ticks = 0
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -189,6 +190,9 @@ class AgentRuntime:
                 if self._world_gone.is_set():
                     return 1
                 continue
+            while not self._sense.empty():  # behind (stopped, then continued): act on the newest
+                payload = self._sense.get_nowait()
+                self.skipped_ticks += 1
             try:
                 sense = messages.decode(payload, messages.Sense)
             except messages.DecodeError as e:

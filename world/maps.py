@@ -1,11 +1,11 @@
 """Built-in maps and the static geometry of a scenario.
 
 ``lab`` approximates the laboratory of the seed dissertation (``seeds/003``, Figure 6; PAPER.md):
-about 20 m x 11 m inside its walls, a large work cell in the middle with a protuberance on its
+about 20 m x 12 m inside its walls, a large work cell in the middle with a protuberance on its
 lower face, and a narrower passage above the cell with gutters on the wall. The paper gives no
 exact plan, so the layout is chosen so that the table's start and goal points (T1-T8) sit in free
-space where the paper put them: the lower corridor centred on y = 3 m, the upper passage 2.5 m
-wide.
+space where the paper put them and its straight runs (y = 2.1 to 3.0 m) are outside every static
+obstacle's 2.7 m danger zone, as the paper's straight trajectories imply.
 
 Every static shape is a convex polygon or a circle, so pymunk can hold it as a solid shape and the
 camera can ray-cast its edges; larger non-convex obstacles are unions of convex parts.
@@ -97,25 +97,37 @@ def rect(x0: float, y0: float, x1: float, y1: float) -> tuple[tuple[float, float
     return box((x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0)
 
 
-def walls(w: float, h: float) -> list[Polygon]:
-    """Four walls around the free rectangle [0, w] x [0, h]."""
+def walls(x0: float, y0: float, x1: float, y1: float) -> list[Polygon]:
+    """Four walls around the free rectangle [x0, x1] x [y0, y1]."""
     t = WALL
-    parts = [rect(-t, -t, w + t, 0), rect(-t, h, w + t, h + t), rect(-t, 0, 0, h), rect(w, 0, w + t, h)]
+    parts = [
+        rect(x0 - t, y0 - t, x1 + t, y0),
+        rect(x0 - t, y1, x1 + t, y1 + t),
+        rect(x0 - t, y0, x0, y1),
+        rect(x1, y0, x1 + t, y1),
+    ]
     return [Polygon(p, True, f"wall-{i}") for i, p in enumerate(parts)]
 
 
 def lab() -> MapGeometry:
-    w, h = 20.0, 11.0
+    """The lab: free space [-0.5, 20] x [-1, 11] m (the paper's coordinates put robots 2.1 m
+    from the origin, so the walls sit a little outside it), the work cell [4.5, 14] x [6.6, 8.6]
+    with a protuberance [6.5, 7.5] x [5.8, 6.6] below it, and the narrower 2.4 m passage above
+    the cell with two gutters on the wall. The corridor below the cell is free of
+    danger (d_max = 2.7 m) between y = 1.7 and y = 3.1, where the paper's robots drive."""
+    x0, y0, x1, y1 = -0.5, -1.0, 20.0, 11.0
     cell = [
-        Polygon(rect(4.5, 6.0, 14.0, 8.5), True, "cell"),
-        Polygon(rect(6.5, 4.8, 7.5, 6.0), True, "cell-protuberance"),
+        Polygon(rect(4.5, 6.6, 14.0, 8.6), True, "cell"),
+        Polygon(rect(6.5, 5.8, 7.5, 6.6), True, "cell-protuberance"),
     ]
-    gutters = [Polygon(rect(x, h - 0.3, x + 0.4, h), True, f"gutter-{i}") for i, x in enumerate((7.0, 11.0))]
-    return MapGeometry("lab", (0.0, 0.0, w, h), tuple(walls(w, h) + cell + gutters))
+    gutters = [
+        Polygon(rect(x, y1 - 0.3, x + 0.4, y1), True, f"gutter-{i}") for i, x in enumerate((7.0, 11.0))
+    ]
+    return MapGeometry("lab", (x0, y0, x1, y1), tuple(walls(x0, y0, x1, y1) + cell + gutters))
 
 
 def empty(size: tuple[float, float]) -> MapGeometry:
-    return MapGeometry("empty", (0.0, 0.0, *size), tuple(walls(*size)))
+    return MapGeometry("empty", (0.0, 0.0, *size), tuple(walls(0.0, 0.0, *size)))
 
 
 def obstacle_shape(o: ObstacleSpec, i: int) -> Shape:

@@ -35,7 +35,8 @@ class WorldOptions:
     listen: str  # Zenoh endpoint, e.g. tcp/127.0.0.1:7447
     speed: float | None = None  # sim seconds per wall second; None = as fast as the lockstep allows
     result: Path | None = None
-    lockstep_timeout: float = 5.0  # [s] wall time to wait for a command before counting it late
+    lockstep_timeout: float = 2.0  # [s] wall time to wait for a command before counting it late
+    hold_limit: float = 1.0  # [s] sim time a stalled agent's last command is held before it is stopped
     join_timeout: float = 60.0  # [s] wall time to wait for every agent to join
     multicast: bool = False
     zenoh_config: str | None = None
@@ -67,6 +68,10 @@ class WorldRuntime:
         self._viewers_joined = threading.Event()
         self.rejected: dict[str, int] = {}
         self.late_commands = 0
+        self.events: list[dict[str, Any]] = []  # crashes, rejoins, stalls, in order
+        self._stalled: dict[str, int] = {}  # agent -> tick its commands stopped arriving in time
+        self._crashed: set[str] = set()
+        self._seqs = dict.fromkeys(self.ids, -1)
         # wall time per phase of the loop [s]: sensors+cameras+publish, waiting for commands
         # (the agents' pipelines and the messaging), physics+metrics
         self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0}
@@ -87,6 +92,10 @@ class WorldRuntime:
             if all(a in self._alive for a in self.ids):
                 self._joined.set()
 
+    def _live(self) -> set[str]:
+        with self._alive_lock:
+            return set(self._alive)
+
     def _on_viewer(self, sample: zenoh.Sample) -> None:
         vid = Keys.last_chunk(str(sample.key_expr))
         with self._alive_lock:
@@ -99,7 +108,11 @@ class WorldRuntime:
         aid = Keys.last_chunk(str(query.key_expr))
         if aid not in self.ids:
             return
-        reply = messages.Config(agent=agent_config(self.scenario, aid), map=self.sim.geometry.known())
+        cfg = agent_config(self.scenario, aid)
+        if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
+            pose = list(self.sim.physics.pose(aid))
+            cfg["resume"] = {"tick": self.sim.tick, "pose": pose, "seq": self._seqs.get(aid, -1)}
+        reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
         query.reply(self.keys.config(aid), messages.encode(reply))
 
     def _count(self, reason: str) -> None:
@@ -161,7 +174,7 @@ class WorldRuntime:
     def _loop(self, sense_pub: dict[str, zenoh.Publisher], truth_pub: zenoh.Publisher, on_tick: Any) -> None:
         sim, dt = self.sim, self.sim.dt
         n_ticks = round(self.scenario.duration / dt)
-        seqs = {a: -1 for a in self.ids}  # net watermark per agent, from its last command
+        seqs = self._seqs  # net watermark per agent, from its last command
         last = {a: STOP for a in self.ids}
         pace0 = time.monotonic()
         clock = time.perf_counter
@@ -173,9 +186,7 @@ class WorldRuntime:
                 sense_pub[a].put(messages.encode(sim.sense(a, wm)))
             t1 = clock()
             got = self._collect(k, seqs, last)
-            for a in self.ids:
-                if a not in got:
-                    self.late_commands += 1
+            self._account(k, got, last)
             t2 = clock()
             collisions = sim.step(last)
             t3 = clock()
@@ -192,42 +203,90 @@ class WorldRuntime:
             truth_pub.put(messages.encode(truth))
             if on_tick is not None:
                 on_tick(sim.tick, sim.t)
-            if all(last[a].done for a in self.ids):
+            if all(last[a].done or a in self._crashed for a in self.ids):
                 break
             if self.opts.speed is not None:
                 lag = pace0 + sim.t / self.opts.speed - time.monotonic()
                 if lag > 0:
                     time.sleep(lag)
 
+    def _account(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
+        """Crashes (liveliness lost), rejoins, stalls (late commands) and the motor watchdog."""
+        live = self._live()
+        hold_ticks = round(self.opts.hold_limit / self.sim.dt)
+        for a in self.ids:
+            track = self.sim.metrics.tracks[a]
+            if a not in live:
+                if a not in self._crashed:
+                    self._crashed.add(a)
+                    track.crashed_at = track.crashed_at if track.crashed_at is not None else k
+                    self.events.append({"tick": k, "agent": a, "event": "crashed"})
+                last[a] = STOP
+                continue
+            if a in self._crashed and a in got:
+                self._crashed.discard(a)
+                self.events.append({"tick": k, "agent": a, "event": "rejoined"})
+            if a in got:
+                if a in self._stalled:
+                    self.events.append({"tick": k, "agent": a, "event": "resumed"})
+                    del self._stalled[a]
+                continue
+            self.late_commands += 1
+            if a not in self._stalled and a not in self._crashed:
+                self._stalled[a] = k
+                self.events.append({"tick": k, "agent": a, "event": "stalled"})
+            if a in self._stalled and k - self._stalled[a] >= hold_ticks:
+                last[a] = STOP  # held long enough: the motor watchdog stops the robot
+
     def _collect(self, k: int, seqs: dict[str, int], last: dict[str, CommandIn]) -> set[str]:
-        """Wait for every agent's command for tick ``k``; returns who answered in time."""
+        """Wait for the commands for tick ``k`` of every live agent that is not stalled (a stalled
+        agent is not waited for again until it answers in time); returns who answered."""
         got: set[str] = set()
         deadline = time.monotonic() + self.opts.lockstep_timeout
-        while len(got) < len(self.ids):
+        while True:
+            waiting = self._live() - self._stalled.keys() - self._crashed - got
+            if not waiting or self._stop.is_set():
+                break
             remaining = deadline - time.monotonic()
-            if remaining <= 0 or self._stop.is_set():
+            if remaining <= 0:
                 break
             try:
-                aid, payload = self._cmds.get(timeout=min(remaining, 0.1))
+                aid, payload = self._cmds.get(timeout=min(remaining, 0.05))
             except queue.Empty:
                 continue
-            if aid not in seqs:
-                self._count("unknown-agent")
-                continue
+            self._take(aid, payload, k, seqs, last, got)
+        while True:  # commands already here from stalled or rejoined agents
             try:
-                cmd = messages.decode(payload, messages.Command)
-            except messages.DecodeError as e:
-                self._count(e.reason)
-                continue
-            if cmd.tick != k:
-                self._count("stale-tick" if cmd.tick < k else "future-tick")
-                continue
-            seqs[aid] = cmd.seq
-            last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
-            net = self.sim.metrics.tracks[aid].net
-            net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
-            got.add(aid)
+                aid, payload = self._cmds.get_nowait()
+            except queue.Empty:
+                break
+            self._take(aid, payload, k, seqs, last, got)
         return got
+
+    def _take(
+        self,
+        aid: str,
+        payload: bytes,
+        k: int,
+        seqs: dict[str, int],
+        last: dict[str, CommandIn],
+        got: set[str],
+    ) -> None:
+        if aid not in seqs:
+            self._count("unknown-agent")
+            return
+        try:
+            cmd = messages.decode(payload, messages.Command)
+        except messages.DecodeError as e:
+            self._count(e.reason)
+            return
+        if cmd.tick != k:
+            self._count("stale-tick" if cmd.tick < k else "future-tick")
+            return
+        seqs[aid] = max(seqs[aid], cmd.seq)
+        last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
+        self.sim.metrics.tracks[aid].net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
+        got.add(aid)
 
     def stop(self) -> None:
         self._stop.set()
@@ -247,6 +306,7 @@ class WorldRuntime:
             "late_commands": self.late_commands,
             "timing": {k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
             "rejected": dict(self.rejected),
+            "events": list(self.events),
             "trajectory_sha256": m.trajectory_sha256,
             "agents": m.agents(),
             "config": scenario_to_dict(self.scenario),

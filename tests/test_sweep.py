@@ -1,0 +1,224 @@
+"""Sweeps: grid expansion, the CI arithmetic, the durable runs file, and real sweeps of t3 (with a
+Ctrl-C in the middle and a resume that must give the rows of an uninterrupted sweep)."""
+
+from __future__ import annotations
+
+import csv
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from experiments import sweep
+from experiments.stats import mean_ci
+from world.scenario import ScenarioError
+
+# ---------------------------------------------------------------------------------------- grid
+
+
+def test_values_split_on_commas_outside_brackets_and_quotes() -> None:
+    assert sweep.split_values("0, 0.2,0.5") == ["0", "0.2", "0.5"]
+    assert sweep.split_values("[5,3],[4, 2.5]") == ["[5,3]", "[4, 2.5]"]
+    assert sweep.split_values('"a,b",\'c,d\',"e\\",f"') == ['"a,b"', "'c,d'", '"e\\",f"']
+    assert sweep.split_values("{ loss = 0.1, rate = 5.0 },[[1,2],[3,4]]") == [
+        "{ loss = 0.1, rate = 5.0 }",
+        "[[1,2],[3,4]]",
+    ]
+    for bad in ("[1,2", "1,2]", '"open', "0,,1", ""):
+        with pytest.raises(ValueError):
+            sweep.split_values(bad)
+
+
+def test_grid_is_the_cartesian_product_in_order() -> None:
+    axes = sweep.parse_axes(["comms.pose.loss=0,0.5,1", "agents.0.goal=[5,3],[6,3]"], "t3.toml")
+    assert [a.values for a in axes] == [("0", "0.5", "1"), ("[5,3]", "[6,3]")]
+    points = sweep.expand(axes)
+    assert [p.id for p in points] == ["p00", "p01", "p02", "p03", "p04", "p05"]
+    assert points[1].overrides(axes) == ("comms.pose.loss=0", "agents.0.goal=[6,3]")
+    assert points[5].values == ("1", "[6,3]")
+    jobs = sweep.jobs(points, seeds=2, seed_base=7)
+    assert len(jobs) == 12 and jobs[0].seed == 7 and jobs[-1].seed == 8
+    assert jobs[6].name == "p00-s8"
+    assert axes[0].numeric() == [0.0, 0.5, 1.0] and axes[1].numeric() is None
+    assert [p.id for p in sweep.expand([])] == ["p00"]  # no --set: one point, seeds only
+
+
+@pytest.mark.parametrize(
+    "sets",
+    [["comms.pose.loss"], ["=1,2"], ["seed=1,2"], ["duration=1", "duration=2"], ["x=[1,2"], ["x=1,1"]],
+)
+def test_malformed_set_is_one_scenario_error(sets: list[str]) -> None:
+    with pytest.raises(ScenarioError) as e:
+        sweep.parse_axes(sets, "t3.toml")
+    assert "\n" not in str(e.value) and str(e.value).startswith("t3.toml: --set ")
+
+
+# ---------------------------------------------------------------------------------------- stats
+
+
+def test_confidence_interval_matches_a_hand_computation() -> None:
+    # x = 1, 2, 3, 4: mean 2.5, s^2 = (2.25 + 0.25 + 0.25 + 2.25) / 3 = 5/3, t(0.975, 3) = 3.182446
+    e = mean_ci([1.0, 2.0, None, 3.0, 4.0, math.nan])
+    assert e.n == 4 and e.mean == 2.5
+    assert e.half_width == pytest.approx(3.182446305 * math.sqrt(5 / 3) / 2, rel=1e-9)
+    assert (e.low, e.high) == pytest.approx((2.5 - 2.0542603, 2.5 + 2.0542603), abs=1e-6)
+    # a rate: 3 of 10 runs collided; t(0.975, 9) = 2.262157
+    rate = mean_ci([1, 1, 1, 0, 0, 0, 0, 0, 0, 0])
+    assert rate.mean == pytest.approx(0.3)
+    assert rate.half_width == pytest.approx(2.262157163 * math.sqrt(0.7 * 0.3 * 10 / 9) / math.sqrt(10))
+    assert mean_ci([0, 0, 0]).half_width == 0.0
+    assert math.isnan(mean_ci([5.0]).half_width) and mean_ci([5.0]).mean == 5.0
+    assert mean_ci([]).n == 0 and math.isnan(mean_ci([None]).mean)
+
+
+def _result(a_arrived: bool = True, collisions: int = 0) -> dict:
+    def agent(arrived: bool, ttg: float, path: float, dist: float, recv: int, drop: int) -> dict:
+        return {
+            "arrived": arrived, "time_to_goal": ttg if arrived else None, "path_length": path,
+            "min_clearance": 0.5, "min_agent_distance": dist, "collisions": collisions, "iae": 1.0,
+            "avg_speed": 0.1, "loc_rmse": 0.01, "crashed_at": None,
+            "net": {"sent": 100, "received": recv, "dropped": drop},
+        }  # fmt: skip
+
+    return {
+        "scenario": "t3", "seed": 0, "completed": True, "sim_time": 10.0, "ticks": 100, "wall_time": 1.5,
+        "ticks_per_s": 66.7, "collisions": collisions, "late_commands": 0, "rejected": {"bad": 2},
+        "trajectory_sha256": "ab" * 32,
+        "agents": {"a": agent(a_arrived, 40.0, 6.0, 0.9, 100, 25), "b": agent(True, 50.0, 7.0, 0.8, 300, 75)},
+    }  # fmt: skip
+
+
+def test_run_aggregates() -> None:
+    agg = sweep.aggregates(_result())
+    assert agg == {
+        "collision": 0, "success": 1, "mean_time_to_goal": 45.0, "mean_path_length": 6.5,
+        "min_agent_distance": 0.8, "observed_loss": 0.25,
+    }  # fmt: skip
+    agg = sweep.aggregates(_result(a_arrived=False, collisions=1))
+    assert (agg["collision"], agg["success"], agg["mean_time_to_goal"]) == (1, 0, 50.0)
+
+
+# ------------------------------------------------------------------------------------ runs file
+
+
+def test_runs_file_appends_repairs_a_torn_line_and_refuses_a_foreign_header(tmp_path: Path) -> None:
+    axes = sweep.parse_axes(["comms.pose.loss=0,0.5"], "t3.toml")
+    header = sweep.columns(axes, ["a", "b"])
+    assert header[:4] == ["point", "comms.pose.loss", "seed", "status"]
+    assert {"a.time_to_goal", "b.net.dropped", "observed_loss", "trajectory_sha256"} <= set(header)
+    path = tmp_path / "runs.csv"
+    f = sweep.RunsFile(path, header)
+    assert f.load() == []
+    f.open()
+    jobs = sweep.jobs(sweep.expand(axes), 1, 0)
+    timing = {"run_wall_time": 2.0, "startup_time": 0.4}
+    for j in jobs:
+        f.append(sweep.row(j, axes, 0, _result(), timing))
+    f.close()
+    with open(path, "ab") as raw:
+        raw.write(b"p00,0,1,0,1,0,4")  # a crash in the middle of a row
+    rows = sweep.RunsFile(path, header).load()
+    assert [(r["point"], r["comms.pose.loss"], r["seed"]) for r in rows] == [
+        ("p00", "0", "0"),
+        ("p01", "0.5", "0"),
+    ]
+    assert (rows[0]["a.arrived"], rows[0]["a.crashed_at"], rows[0]["observed_loss"]) == ("1", "", "0.25")
+    assert path.read_bytes().endswith(b"\n") and len(path.read_text().splitlines()) == 3
+    with pytest.raises(ValueError, match="another sweep"):
+        sweep.RunsFile(path, sweep.columns(sweep.parse_axes(["duration=5"], "t3.toml"), ["a", "b"])).load()
+
+
+def test_summary_and_plots_from_rows(tmp_path: Path) -> None:
+    axes = sweep.parse_axes(["comms.pose.loss=0,1", "world.dt=0.1,0.05", "duration=10"], "t3.toml")
+    points = sweep.expand(axes)
+    rows = []
+    for j in sweep.jobs(points, 3, 0):
+        loss = float(j.point.values[0])
+        status = 1 if (j.point.id, j.seed) == ("p00", 2) else 0
+        r = sweep.row(j, axes, status, _result(a_arrived=j.seed > 0, collisions=int(loss)), {})
+        rows.append({k: sweep._cell(v) for k, v in r.items()})
+    summaries = sweep.summarize(rows, axes, points)
+    first = summaries[0]
+    assert (first.runs, first.failed) == (2, 1)
+    assert first.metrics["success"].mean == 0.5 and first.metrics["collision"].mean == 0.0
+    assert summaries[2].metrics["collision"].mean == 1.0 and summaries[2].metrics["collision"].half_width == 0
+    lines = sweep.summary_csv(summaries, axes).decode().splitlines()
+    assert len(lines) == 1 + len(points) and "success.ci_high" in lines[0]
+    pngs = sweep.plot(summaries, axes, tmp_path)  # duration has one value: no plot of it
+    assert sorted(p.name for p in pngs) == ["plot-comms.pose.loss.png", "plot-world.dt.png"]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+# ----------------------------------------------------------------------------- real processes
+
+SWEEP = ("t3", "--set", "comms.pose.loss=0,1", "--set", "duration=10", "--seeds", "2", "--jobs", "2")
+
+
+def _sweep(out: Path, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "experiments.cli", "sweep", *args, "--out", str(out), "--quiet"]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+
+
+def _rows(path: Path) -> set[tuple[tuple[str, str], ...]]:
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return {tuple(sorted((k, v) for k, v in r.items() if k not in sweep.WALL_COLUMNS)) for r in rows}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sweep") / "ref"
+    p = _sweep(out, *SWEEP)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def test_sweep_writes_rows_summary_and_plots(reference: Path) -> None:
+    with open(reference / "runs.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    grid = sorted((r["comms.pose.loss"], r["seed"]) for r in rows)
+    assert grid == [("0", "0"), ("0", "1"), ("1", "0"), ("1", "1")]
+    assert all(r["status"] == "0" and r["ticks"] == "100" and r["duration"] == "10" for r in rows)
+    loss = {r["comms.pose.loss"]: float(r["observed_loss"]) for r in rows}
+    assert loss["0"] == 0.0 and loss["1"] > 0.5  # all poses lost; obstacle messages (loss 0) still pass
+    assert all(float(r["run_wall_time"]) > float(r["startup_time"]) > 0 for r in rows)
+    with open(reference / "summary.csv", newline="") as f:
+        summary = list(csv.DictReader(f))
+    assert [s["runs"] for s in summary] == ["2", "2"]
+    assert (reference / "plot-comms.pose.loss.png").read_bytes()[:4] == b"\x89PNG"
+    assert sorted(d.name for d in (reference / "runs").iterdir()) == ["p00-s0", "p00-s1", "p01-s0", "p01-s1"]
+
+
+def test_interrupted_sweep_resumes_to_the_uninterrupted_rows(reference: Path, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    cmd = [sys.executable, "-m", "experiments.cli", "sweep", *SWEEP, "--out", str(out), "--quiet"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL)
+    runs = out / "runs.csv"
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline and p.poll() is None:
+        if runs.exists() and len(runs.read_bytes().splitlines()) >= 2:  # header and a first row
+            break
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err.decode()
+    partial = _rows(runs)
+    assert 1 <= len(partial) < 4
+    with open(runs, "ab") as f:
+        f.write(b"p01,1,10,1,0,0")  # as if a crash had torn the last line
+    q = _sweep(out, *SWEEP)
+    assert q.returncode == 0, q.stderr
+    assert _rows(runs) == _rows(reference / "runs.csv")
+    assert partial <= _rows(runs)
+
+
+def test_bad_set_is_one_line_and_exit_2_before_anything_runs(tmp_path: Path) -> None:
+    for bad in ("comms.pose.los=0,1", "comms.pose.loss=0,oops", "agents.0.goal=[5,3],[5"):
+        p = _sweep(tmp_path / "bad", "t3", "--set", bad, "--seeds", "1")
+        assert p.returncode == 2, p.stderr
+        assert len(p.stderr.strip().splitlines()) == 1 and p.stderr.startswith("rasteirinho: t3.toml: ")
+        assert not (tmp_path / "bad" / "runs.csv").exists()
