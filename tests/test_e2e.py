@@ -11,8 +11,17 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from support import rasteirinho
 
-from tests.conftest import rasteirinho
+
+@pytest.fixture
+def run_cli(tmp_path: Path):
+    counter = iter(range(1000))
+
+    def go(*args: str, timeout: float = 240.0):
+        return rasteirinho(*args, out=tmp_path / f"run{next(counter)}", timeout=timeout)
+
+    return go
 
 
 def _assert_all_arrived_safely(result: dict, radius: float = 0.2) -> None:
