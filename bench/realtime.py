@@ -85,7 +85,7 @@ def main() -> None:
             f"{pipeline_us(source):.0f}",
             f"{elapsed - result['wall_time']:.2f}",
         )
-    Console().print(table)
+    Console(width=160).print(table)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,7 @@ def _fmt(v: object) -> str:
 
 
 def print_result(result: dict[str, Any], elapsed: float, out: Path) -> None:
-    out_console = Console()
+    out_console = Console(width=None if sys.stdout.isatty() else 160)
     table = Table(
         title=f"{result['scenario']} seed {result['seed']}: {result['ticks']} ticks, "
         f"{result['sim_time']:.1f} s sim in {result['wall_time']:.2f} s wall"

@@ -196,7 +196,7 @@ class WorldRuntime:
             truth = messages.Truth(
                 tick=sim.tick,
                 t=sim.t,
-                poses=sim.physics.poses(),
+                poses=sim.poses,
                 movers=sim.physics.mover_positions(),
                 collisions=tuple(collisions),
             )

@@ -195,6 +195,7 @@ class ObstacleSpec:
     points: tuple[tuple[float, float], ...] | None = None  # [m] polygon vertices, world frame
     angle: float = 0.0  # [rad] box rotation about its centre
     mapped: bool = False  # True: in every agent's known map; False: only seen by cameras
+    visible_to: tuple[str, ...] | None = None  # ids of the agents whose cameras see it; None: all
 
     def __post_init__(self) -> None:
         _choice("shape", self.shape, SHAPES)

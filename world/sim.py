@@ -69,22 +69,29 @@ class Sim:
         self.tick = 0
         self.t = 0.0  # sim time at the start of the current tick [s]
         self.prev = self.physics.poses()  # true poses at the start of the previous tick
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """Cache this tick's truth: pymunk attribute access is slow and every camera needs it."""
+        self.poses = self.physics.poses()
+        self._circles = self.physics.circles()  # agents in ``self.agents`` order, then movers
+        self._row = {aid: i for i, aid in enumerate(self.agents)}
 
     def readings(self, aid: str) -> Readings:
-        return self.sensors[aid].read(self.prev[aid], self.physics.pose(aid), self.t)
+        return self.sensors[aid].read(self.prev[aid], self.poses[aid], self.t)
 
     def depth(self, aid: str) -> np.ndarray:
-        circles = self.physics.circles(exclude=aid)
+        circles = np.delete(self._circles, self._row[aid], axis=0)
         static = self._static_circles[aid]
         if len(static):
             circles = np.vstack([circles, static])
         return render_depth(
-            self.physics.pose(aid), self.cameras[aid], self._segments[aid], circles, self._camera_rng[aid]
+            self.poses[aid], self.cameras[aid], self._segments[aid], circles, self._camera_rng[aid]
         )
 
     def sense(self, aid: str, watermarks: Mapping[str, int]) -> messages.Sense:
         r = self.readings(aid)
-        truth = self.physics.pose(aid) if self.agents[aid].localization == "truth" else None
+        truth = self.poses[aid] if self.agents[aid].localization == "truth" else None
         return messages.Sense(
             tick=self.tick,
             t=self.t,
@@ -100,11 +107,12 @@ class Sim:
 
     def step(self, commands: Mapping[str, CommandIn]) -> list[tuple[str, str]]:
         """Apply one tick's commands, advance physics, account metrics; returns new collisions."""
-        self.prev = self.physics.poses()
+        self.prev = self.poses
         collisions = self.physics.step({aid: (c.v, c.w) for aid, c in commands.items()}, self.t)
         self.tick += 1
         self.t = self.tick * self.dt
-        poses = self.physics.poses()
+        self._refresh()
+        poses = self.poses
         self.metrics.record(
             self.t,
             self.dt,
