@@ -22,7 +22,7 @@ from agents import pipeline
 from agents.config import AgentConfig, from_config
 from comms import messages, session
 from comms.keys import TOPICS, Keys
-from comms.loss import DelayQueue, Ledger, Link
+from comms.loss import DelayQueue, Ledger, Link, compact
 
 PeerMessage = messages.Pose | messages.Obstacle
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
@@ -201,7 +201,7 @@ class AgentRuntime:
             if not inbox.wait(sense.watermarks, self.opts.watermark_timeout):
                 self.watermark_timeouts += 1
             for sender, topic, msg in inbox.drain(sense.watermarks):
-                fate = links[(sender, topic)].fate(msg.seq, 0.0)
+                fate = links[(sender, topic)].fate(msg.seq, sense.ranges.get(sender, 0.0))
                 self.ledger.record(sender, topic, msg.seq, fate)
                 received += 1
                 if not fate.delivered:
@@ -222,6 +222,7 @@ class AgentRuntime:
                 sent=sent,
                 received=received,
                 dropped=dropped,
+                links=compact(self.ledger),
             )
             cmd_pub.put(messages.encode(cmd))
             data = pipeline.telemetry(out, state)

@@ -289,6 +289,30 @@ class Ledger:
         return out
 
 
+LEDGER_FIELDS = ("received", "delivered", "dropped", "out_of_range", "late", "duplicates")
+
+
+def compact(ledger: Ledger) -> dict[str, tuple[int, ...]]:
+    """The counts as ``{"<sender>/<topic>": (received, delivered, dropped, out_of_range, late,
+    duplicates)}``, small enough to ride on every command."""
+    return {
+        f"{s}/{t}": tuple(getattr(c, f) for f in LEDGER_FIELDS)
+        for (s, t), c in sorted(ledger._counts.items())
+    }
+
+
+def expand(links: dict[str, tuple[int, ...]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """Inverse of :func:`compact`, with the observed loss rate: ``{sender: {topic: counts}}``."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for key, values in sorted(links.items()):
+        sender, topic = key.rsplit("/", 1)
+        counts: dict[str, Any] = dict(zip(LEDGER_FIELDS, values, strict=False))
+        received = counts.get("received", 0)
+        counts["loss_rate"] = 1.0 - counts.get("delivered", 0) / received if received else None
+        out.setdefault(sender, {})[topic] = counts
+    return out
+
+
 class DelayQueue:
     """Items held until their release tick; released by (release_tick, insertion order)."""
 

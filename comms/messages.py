@@ -52,6 +52,7 @@ class Sense:
     fix: tuple[float, ...] | None  # absolute position fix (x, y) [m], when one is due
     depth: bytes  # float32 LE, one value per column [m]; 0 = no reading
     watermarks: dict[str, int]  # peer id -> highest net seq published by the end of tick k-1
+    ranges: dict[str, float]  # peer id -> true distance [m]: the radio channel's geometry, for range limits
     true_pose: tuple[float, ...] | None = None  # (x, y, heading) [m, m, rad], localization = "truth"
 
 
@@ -70,6 +71,7 @@ class Command:
     sent: int  # net messages published so far
     received: int  # peer net messages heard so far (before the loss model)
     dropped: int  # of those, dropped by the loss model
+    links: dict[str, tuple[int, ...]]  # "<sender>/<topic>" -> ledger counts (comms.loss.compact)
 
 
 @dataclass(frozen=True, slots=True)

@@ -45,8 +45,12 @@ def make_config(
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
-        # keep retrying while the world starts up; the launcher bounds the wait
+        # keep retrying while the world starts up, quickly (the default first retry is 1 s, which
+        # is most of a run's start-up); the launcher bounds the wait
         conf.insert_json5("connect/timeout_ms", "-1")
+        conf.insert_json5(
+            "connect/retry", '{"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 2}'
+        )
     for ep in listen:
         host = ep.split("/", 1)[-1].rsplit(":", 1)[0].strip("[]")
         if host not in (LOOPBACK, "localhost", "::1"):

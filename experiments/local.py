@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from agents import pipeline
 from agents.config import AgentConfig, from_config
 from comms import messages
-from comms.loss import DelayQueue, Link
+from comms.loss import DelayQueue, Ledger, Link, compact
 from world.scenario import Scenario, agent_config
 from world.sim import CommandIn, Sim
 
@@ -47,6 +47,7 @@ def run_local(
         for a in ids
     }
     delayed = {a: DelayQueue() for a in ids}
+    ledgers = {a: Ledger() for a in ids}
     net = dict.fromkeys(ids, 0)
     heard = dict.fromkeys(ids, 0)
     dropped = dict.fromkeys(ids, 0)
@@ -62,7 +63,8 @@ def run_local(
             sense = messages.decode(messages.encode(sim.sense(a, {p: seqs[p] for p in ids if p != a})))
             for sender in sorted(p for p in ids if p != a):
                 for msg in outbox[sender]:
-                    fate = links[a][(sender, msg.KIND)].fate(msg.seq, 0.0)
+                    fate = links[a][(sender, msg.KIND)].fate(msg.seq, sense.ranges.get(sender, 0.0))
+                    ledgers[a].record(sender, msg.KIND, msg.seq, fate)
                     heard[a] += 1
                     dropped[a] += 0 if fate.delivered else 1
                     for _ in range(fate.copies):
@@ -76,6 +78,7 @@ def run_local(
             commands[a] = CommandIn(o.v, o.w, o.est, o.done)
             tr = sim.metrics.tracks[a].net
             tr.update(sent=net[a], received=heard[a], dropped=dropped[a])
+            sim.metrics.tracks[a].links = compact(ledgers[a])
             run.estimates[a].append(o.est)
         sim.step(commands)
         for a in ids:

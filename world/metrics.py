@@ -10,6 +10,8 @@ import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+from comms.loss import expand
+
 ARRIVE_RADIUS = 0.2  # [m] true distance to the goal that counts as arrived [choice]
 
 
@@ -28,6 +30,7 @@ class AgentTrack:
     loc_sq: float = 0.0  # sum of squared position errors [m^2]
     loc_n: int = 0
     net: dict[str, int] = field(default_factory=lambda: {"sent": 0, "received": 0, "dropped": 0})
+    links: dict[str, tuple[int, ...]] = field(default_factory=dict)  # ledger counts per sender/topic
     crashed_at: int | None = None
     last: tuple[float, float, float] | None = None
 
@@ -97,7 +100,7 @@ class Metrics:
                 "iae": tr.iae,
                 "avg_speed": tr.path_length / tr.moving_time if tr.moving_time > 0 else 0.0,
                 "loc_rmse": math.sqrt(tr.loc_sq / tr.loc_n) if tr.loc_n else None,
-                "net": dict(tr.net),
+                "net": {**tr.net, "links": expand(tr.links)},
                 "crashed_at": tr.crashed_at,
                 "final_pose": list(tr.last) if tr.last else None,
             }

@@ -285,7 +285,9 @@ class WorldRuntime:
             return
         seqs[aid] = max(seqs[aid], cmd.seq)
         last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
-        self.sim.metrics.tracks[aid].net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
+        track = self.sim.metrics.tracks[aid]
+        track.net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
+        track.links = cmd.links
         got.add(aid)
 
     def stop(self) -> None:

@@ -6,6 +6,7 @@ next tick's truth and sensor readings, so it can also be stepped in one process 
 
 from __future__ import annotations
 
+import math
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -102,8 +103,14 @@ class Sim:
             fix=r.fix,
             depth=messages.pack_f32(self.depth(aid)),
             watermarks=dict(watermarks),
+            ranges={p: self.distance(aid, p) for p in watermarks},
             true_pose=truth,
         )
+
+    def distance(self, a: str, b: str) -> float:
+        """True centre-to-centre distance between two agents [m]."""
+        (ax, ay, _), (bx, by, _) = self.poses[a], self.poses[b]
+        return math.hypot(ax - bx, ay - by)
 
     def step(self, commands: Mapping[str, CommandIn]) -> list[tuple[str, str]]:
         """Apply one tick's commands, advance physics, account metrics; returns new collisions."""

@@ -1,0 +1,171 @@
+"""Message schemas: every kind round-trips; malformed bytes raise DecodeError and nothing else."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+
+import msgpack
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from comms import messages as m
+from comms.keys import Keys, check_name
+
+DEPTH = m.pack_f32(np.linspace(0.5, 2.7, 640))
+
+EXAMPLES: list[m.Message] = [
+    m.Sense(
+        tick=3,
+        t=0.3,
+        gyro=0.01,
+        compass=-3.1,
+        odo_left=0.015,
+        odo_right=0.016,
+        fix=(1.0, 2.0),
+        depth=DEPTH,
+        watermarks={"b": 2},
+        ranges={"b": 3.5},
+        true_pose=None,
+    ),
+    m.Sense(
+        tick=0,
+        t=0.0,
+        gyro=0.0,
+        compass=None,
+        odo_left=0.0,
+        odo_right=0.0,
+        fix=None,
+        depth=b"",
+        watermarks={},
+        ranges={},
+        true_pose=(1.0, 2.0, 0.5),
+    ),
+    m.Command(
+        tick=3,
+        v=0.15,
+        w=-0.2,
+        seq=7,
+        est=(1.0, 2.0, 0.1),
+        done=False,
+        sent=8,
+        received=5,
+        dropped=1,
+        links={"b/pose": (5, 4, 1, 0, 0, 0)},
+    ),
+    m.Pose(sender="a", seq=1, t=0.1, x=1.0, y=2.0, theta=0.3, v=0.1, w=0.0, radius=0.2),
+    m.Obstacle(sender="a", seq=2, t=0.1, points=m.pack_f32(np.array([[5.0, 3.0]]))),
+    m.Telemetry(
+        agent="a", tick=1, t=0.1, data={"est": [1.0, 2.0, 0.0], "forces": {"attraction": [1.0, 0.0]}}
+    ),
+    m.Truth(
+        tick=1, t=0.1, poses={"a": (1.0, 2.0, 0.0)}, movers={"p1": (3.0, 3.0)}, collisions=(("a", "wall-0"),)
+    ),
+    m.RunState(phase="done", tick=10),
+    m.Config(agent={"agent": {"id": "a"}, "dt": 0.1}, map={"bounds": [0.0, 0.0, 1.0, 1.0], "polygons": []}),
+]
+
+
+@pytest.mark.parametrize("msg", EXAMPLES, ids=lambda x: x.KIND)
+def test_every_kind_round_trips(msg: m.Message) -> None:
+    assert m.decode(m.encode(msg)) == msg
+    assert m.decode(m.encode(msg), type(msg)) == msg
+
+
+def test_wrong_kind_for_the_key_is_rejected() -> None:
+    with pytest.raises(m.DecodeError) as e:
+        m.decode(m.encode(EXAMPLES[3]), m.Command)
+    assert e.value.reason == "wrong-kind"
+
+
+def _body(msg: m.Message) -> dict:
+    return msgpack.unpackb(m.encode(msg), raw=False)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "reason"),
+    [
+        (lambda b: b.update(kind="teleport"), "unknown-kind"),
+        (lambda b: b.update(version=99), "bad-version"),
+        (lambda b: b.pop("x"), "missing-field"),
+        (lambda b: b.update(extra=1), "extra-field"),
+        (lambda b: b.update(x="1.0"), "bad-type"),
+        (lambda b: b.update(seq=1.5), "bad-type"),
+        (lambda b: b.update(seq=True), "bad-type"),
+        (lambda b: b.update(x=math.nan), "non-finite"),
+        (lambda b: b.update(y=math.inf), "non-finite"),
+    ],
+    ids=[
+        "unknown-kind",
+        "version",
+        "missing",
+        "extra",
+        "str-for-float",
+        "float-for-int",
+        "bool-for-int",
+        "nan",
+        "inf",
+    ],
+)
+def test_malformed_fields_are_named(mutate, reason: str) -> None:
+    body = _body(EXAMPLES[3])
+    mutate(body)
+    with pytest.raises(m.DecodeError) as e:
+        m.decode(msgpack.packb(body))
+    assert e.value.reason == reason
+
+
+def test_oversized_and_truncated_payloads() -> None:
+    with pytest.raises(m.DecodeError) as e:
+        m.decode(b"\x00" * (m.MAX_PAYLOAD + 1))
+    assert e.value.reason == "oversized"
+    whole = m.encode(EXAMPLES[0])
+    for cut in (1, 10, len(whole) // 2, len(whole) - 1):
+        with pytest.raises(m.DecodeError):
+            m.decode(whole[:cut])
+
+
+def test_non_finite_arrays_are_rejected() -> None:
+    with pytest.raises(m.DecodeError):
+        m.unpack_f32(m.pack_f32(np.array([1.0, np.nan])))
+    with pytest.raises(m.DecodeError):
+        m.unpack_f32(b"\x00\x00\x00", 1)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(max_size=400))
+def test_random_bytes_raise_only_decode_error(data: bytes) -> None:
+    with contextlib.suppress(m.DecodeError):
+        m.decode(data)
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers(-(2**63), 2**63 - 1) | st.floats() | st.text(max_size=5) | st.binary(max_size=5),
+    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=4), c, max_size=4),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.sampled_from(EXAMPLES), st.text(max_size=8), json_values)
+def test_random_field_values_raise_only_decode_error(msg: m.Message, field: str, value: object) -> None:
+    body = _body(msg)
+    key = field if field else next(iter(body))
+    body[key] = value
+    try:
+        out = m.decode(msgpack.packb(body, use_bin_type=True))
+    except m.DecodeError:
+        return
+    assert type(out) is type(msg)  # when accepted, it is a well-formed message of that kind
+
+
+def test_keys_are_under_the_run_prefix() -> None:
+    k = Keys("r1")
+    assert k.sense("a") == "rst/r1/sense/a"
+    assert k.net("pose", "b") == "rst/r1/net/pose/b"
+    assert Keys.net_parts(k.net("obstacle", "c")) == ("obstacle", "c")
+    for bad in ("", "A", "a/b", "a*", "-x"):
+        with pytest.raises(ValueError):
+            check_name("agent", bad)
