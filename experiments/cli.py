@@ -53,6 +53,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--viewer", action="store_true", help="spawn the native Rerun viewer")
     run.add_argument("--web", action="store_true", help="serve the Rerun web viewer on localhost")
     run.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun recording")
+    run.add_argument("--plot", type=Path, metavar="DIR", help="write DIR/<scenario>.png of the trajectories")
 
     sc = sub.add_parser("scenarios", help="list built-in scenarios, or `scenarios show NAME`")
     sc.add_argument("action", nargs="?", choices=["show"])
@@ -145,6 +146,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         report.print_result(outcome.result, time.monotonic() - t0, out)
     if outcome.status != 0:
         print(f"rasteirinho: run {req.run_id}: {outcome.message}", file=sys.stderr)
+    elif args.plot is not None and outcome.result is not None:
+        from experiments.plot import plot_scenario
+
+        png, same = plot_scenario(
+            scenario, args.plot / f"{scenario.name}.png", outcome.result["trajectory_sha256"]
+        )
+        if not same:
+            print("rasteirinho: warning: the replay for the plot differs from the run", file=sys.stderr)
+            return 1
+        if not args.quiet:
+            print(f"plot: {png}")
     return outcome.status
 
 

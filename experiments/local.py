@@ -24,7 +24,9 @@ from world.sim import CommandIn, Sim
 @dataclass
 class LocalRun:
     result: dict[str, object]
-    trajectories: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)  # true poses
+    trajectories: dict[str, list[tuple[float, float, float]]] = field(
+        default_factory=dict
+    )  # true, per tick start
     estimates: dict[str, list[tuple[float, float, float]]] = field(default_factory=dict)
     plans: dict[str, list[object]] = field(default_factory=dict)
 
@@ -80,9 +82,9 @@ def run_local(
             tr.update(sent=net[a], received=heard[a], dropped=dropped[a])
             sim.metrics.tracks[a].links = compact(ledgers[a])
             run.estimates[a].append(o.est)
+        for a in ids:  # the true pose each estimate is of: the one sensed at the start of the tick
+            run.trajectories[a].append(sim.poses[a])
         sim.step(commands)
-        for a in ids:
-            run.trajectories[a].append(sim.physics.pose(a))
         if on_tick is not None:
             on_tick(sim, outs)
         if all(c.done for c in commands.values()):

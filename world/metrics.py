@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from comms.loss import expand
 
 ARRIVE_RADIUS = 0.2  # [m] true distance to the goal that counts as arrived [choice]
+TURN_DEADBAND = 0.05  # [rad/s] heading rates below this do not count as turning either way
 
 
 @dataclass
@@ -29,10 +30,13 @@ class AgentTrack:
     moving_time: float = 0.0  # sim time until arrival or the end [s]
     loc_sq: float = 0.0  # sum of squared position errors [m^2]
     loc_n: int = 0
+    heading_sq: float = 0.0  # sum of squared heading errors [rad^2]
     net: dict[str, int] = field(default_factory=lambda: {"sent": 0, "received": 0, "dropped": 0})
     links: dict[str, tuple[int, ...]] = field(default_factory=dict)  # ledger counts per sender/topic
     crashed_at: int | None = None
     last: tuple[float, float, float] | None = None
+    turn_sign: int = 0  # sign of the last heading rate above the dead band
+    turn_reversals: int = 0  # times the heading rate changed sign (oscillation)
 
 
 class Metrics:
@@ -50,8 +54,12 @@ class Metrics:
         clearances: Mapping[str, float],
         estimates: Mapping[str, tuple[float, ...]],
         collisions: Sequence[tuple[str, str]],
+        sensed: Mapping[str, tuple[float, float, float]] | None = None,
     ) -> None:
-        """Account one tick ending at sim time ``t`` with the true poses after it."""
+        """Account one tick ending at sim time ``t`` with the true poses after it. ``estimates``
+        are the agents' estimates of their pose at the start of the tick, when they sensed, so
+        they are scored against ``sensed``, the true poses then (default: ``poses``)."""
+        sensed = poses if sensed is None else sensed
         self.ticks += 1
         ids = sorted(poses)
         for aid in ids:
@@ -60,6 +68,11 @@ class Metrics:
             tr = self.tracks[aid]
             if tr.last is not None:
                 tr.path_length += math.hypot(x - tr.last[0], y - tr.last[1])
+                rate = math.remainder(th - tr.last[2], math.tau) / dt
+                if abs(rate) > TURN_DEADBAND:
+                    sign = 1 if rate > 0 else -1
+                    tr.turn_reversals += tr.turn_sign == -sign
+                    tr.turn_sign = sign
             tr.last = (x, y, th)
             dist = math.hypot(x - tr.goal[0], y - tr.goal[1])
             tr.iae += dist * dt
@@ -70,7 +83,10 @@ class Metrics:
             tr.min_clearance = min(tr.min_clearance, clearances[aid])
             if len(estimates.get(aid, ())) >= 2:
                 ex, ey = estimates[aid][0], estimates[aid][1]
-                tr.loc_sq += (ex - x) ** 2 + (ey - y) ** 2
+                sx, sy, sth = sensed[aid]
+                tr.loc_sq += (ex - sx) ** 2 + (ey - sy) ** 2
+                if len(estimates[aid]) >= 3:
+                    tr.heading_sq += math.remainder(estimates[aid][2] - sth, math.tau) ** 2
                 tr.loc_n += 1
         for i, a in enumerate(ids):
             for b in ids[i + 1 :]:
@@ -99,7 +115,10 @@ class Metrics:
                 "collisions": tr.collisions,
                 "iae": tr.iae,
                 "avg_speed": tr.path_length / tr.moving_time if tr.moving_time > 0 else 0.0,
+                # oscillation: heading-rate sign changes (beyond a dead band) per metre driven
+                "oscillation": tr.turn_reversals / tr.path_length if tr.path_length > 0 else 0.0,
                 "loc_rmse": math.sqrt(tr.loc_sq / tr.loc_n) if tr.loc_n else None,
+                "heading_rmse_deg": math.degrees(math.sqrt(tr.heading_sq / tr.loc_n)) if tr.loc_n else None,
                 "net": {**tr.net, "links": expand(tr.links)},
                 "crashed_at": tr.crashed_at,
                 "final_pose": list(tr.last) if tr.last else None,

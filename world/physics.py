@@ -78,6 +78,7 @@ class Physics:
             body.position = m.path[0]
             shape = pymunk.Circle(body, m.radius)
             shape.collision_type = MOVER
+            shape.filter = pymunk.ShapeFilter(categories=0b100)
             self._names[shape] = m.id
             self.space.add(body, shape)
             self._mover_bodies[m.id] = body

@@ -127,5 +127,6 @@ class Sim:
             {aid: self.physics.clearance(aid) for aid in poses},
             {aid: c.est for aid, c in commands.items()},
             collisions,
+            self.prev,
         )
         return collisions

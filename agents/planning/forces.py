@@ -1,0 +1,91 @@
+"""Force terms shared by the VFF family (ALGORITHMS.md §2; seeds/003 §II.C eqs. 2, 3, 9, 13).
+
+Plain-float helpers, each one term of the resultant:
+- ``attraction``: K_att (t - p) / |t - p|, normalized then scaled [paper, eq. 2];
+- ``map_repulsion``: K_rep U(d*) n̂ from the nearest occupied cell [paper, eq. 3];
+- ``agent_repulsion``: Σ_j K_rep U(|p - p_j| - r_j) n̂_j, other agents as points with the same
+  danger function [paper, eq. 9] but their own danger distance ``point_d_max`` (the paper: "as
+  for static obstacles, for mobile obstacles you must also define a minimum and a maximum
+  distance"; it gives no value: 1.5 m is our choice — with 2.7 m and constant danger a robot
+  parked at its goal closes a 6 m corridor to everyone else);
+- ``point_repulsion``: obstacle points (the held camera point, peers' shared points) repel like
+  points, with the same ``point_d_max`` as agents (a point is all the robot knows of an unmapped
+  or moving obstacle; with 2.7 m of constant danger it could not pass one in the lab's corridor), Σ_i K_rep U(|p - q_i|) n̂_i. Our choice among "sum" and "strongest": the sum, so two
+  distinct shared obstacles both push and a duplicate of one point (the same obstacle seen by the
+  robot and shared by a peer) at most doubles its push.
+
+The goal horizon (see ``base``) is applied by every term: anything farther than ``horizon`` [m]
+does not repel. n̂ is the unit vector from the obstacle to the robot; a robot inside an occupied
+cell is pushed along ``KnownMap.escape`` (towards the nearest free cell); a point exactly at the
+robot gives no direction and is skipped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.planning.base import ZERO, PlannerParams, Vec, danger
+from agents.planning.grid import KnownMap
+
+
+def unit(dx: float, dy: float) -> Vec:
+    n = math.hypot(dx, dy)
+    return (dx / n, dy / n) if n > 0 else ZERO
+
+
+def attraction(p: Vec, target: Vec, k_att: float) -> Vec:
+    ux, uy = unit(target[0] - p[0], target[1] - p[1])
+    return k_att * ux, k_att * uy
+
+
+def map_repulsion(m: KnownMap, p: Vec, prm: PlannerParams, horizon: float) -> tuple[Vec, float, Vec, float]:
+    """(force, d* [m], nearest occupied point [m], danger U) of the nearest occupied cell."""
+    d, q = m.nearest(p)
+    u = danger(d, prm.d_min, prm.d_max, prm.alpha) if d <= horizon else 0.0
+    if u == 0.0:
+        return ZERO, d, q, 0.0
+    nx, ny = unit(p[0] - q[0], p[1] - q[1]) if d > 0 else m.escape(p)
+    return (prm.k_rep * u * nx, prm.k_rep * u * ny), d, q, u
+
+
+def point_repulsion(points: np.ndarray, p: Vec, prm: PlannerParams, horizon: float) -> Vec:
+    fx = fy = 0.0
+    if len(points) == 0:
+        return ZERO
+    for x, y in points.tolist():
+        dx, dy = p[0] - x, p[1] - y
+        d = math.hypot(dx, dy)
+        if d == 0 or d > horizon:
+            continue
+        u = danger(d, prm.d_min, prm.point_d_max, prm.alpha)
+        fx += prm.k_rep * u * dx / d
+        fy += prm.k_rep * u * dy / d
+    return fx, fy
+
+
+def agent_repulsion(agents: np.ndarray, p: Vec, prm: PlannerParams, horizon: float) -> Vec:
+    fx = fy = 0.0
+    if len(agents) == 0:
+        return ZERO
+    for x, y, r in agents.tolist():
+        dx, dy = p[0] - x, p[1] - y
+        c = math.hypot(dx, dy)
+        d = c - r  # distance to the other agent's rim [m]
+        if c == 0 or d > horizon:
+            continue
+        u = danger(d, prm.d_min, prm.point_d_max, prm.alpha)
+        fx += prm.k_rep * u * dx / c
+        fy += prm.k_rep * u * dy / c
+    return fx, fy
+
+
+def dynamic_terms(
+    view_points: np.ndarray, view_agents: np.ndarray, p: Vec, prm: PlannerParams, horizon: float
+) -> dict[str, Vec]:
+    """The "points" and "agents" components, common to every variant."""
+    return {
+        "points": point_repulsion(view_points, p, prm, horizon),
+        "agents": agent_repulsion(view_agents, p, prm, horizon),
+    }
