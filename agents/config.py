@@ -48,7 +48,7 @@ class AgentConfig:
     silent_when_done: bool = True  # the paper's agent program ends at its goal: it stops sending
     resume_seq: int = -1  # on a rejoin: the last net sequence the world saw from this agent
     peer_ttl: float = 2.0  # [s] a peer pose older than this is forgotten [choice]
-    obstacle_ttl: float = 2.0  # [s] a shared obstacle older than this is forgotten [choice]
+    obstacle_ttl: float = 1.0  # [s] a shared obstacle older than this is forgotten: the hold time
 
 
 def _every(rate: float, dt: float) -> int:
@@ -92,6 +92,8 @@ def from_config(agent_cfg: Mapping[str, Any], known_map: Mapping[str, Any]) -> A
             for peer, topics in agent_cfg["receive"].items()
         },
         known_map=KnownMap.from_dict(known_map),
+        # a point a peer shared is held like one's own nearest camera point [choice]
+        obstacle_ttl=max(float(sensor["hold_time"]), dt),
     )
 
 
