@@ -59,6 +59,8 @@ SUMMARY = (  # (aggregate column, table heading)
     ("mean_path_length", "path length [m]"),
     ("min_agent_distance", "min agent dist [m]"),
     ("observed_loss", "observed loss"),
+    ("observed_loss_pose", "pose loss"),
+    ("observed_loss_obstacle", "obstacle loss"),
 )
 WALL_COLUMNS = frozenset({"wall_time", "ticks_per_s", *TIMING})  # differ between identical runs
 
@@ -203,7 +205,20 @@ def aggregates(result: Mapping[str, Any]) -> dict[str, Any]:
         "mean_path_length": sum(paths) / len(paths) if paths else None,
         "min_agent_distance": min(dists) if dists else None,
         "observed_loss": dropped / received if received else None,
+        **{f"observed_loss_{topic}": _topic_loss(agents, topic) for topic in ("pose", "obstacle")},
     }
+
+
+def _topic_loss(agents: Sequence[Mapping[str, Any]], topic: str) -> float | None:
+    """Observed loss of one topic over every link of the run (from the per-link ledgers)."""
+    received = delivered = 0
+    for m in agents:
+        for topics in m["net"].get("links", {}).values():
+            link = topics.get(topic)
+            if link:
+                received += link["received"]
+                delivered += link["delivered"]
+    return 1.0 - delivered / received if received else None
 
 
 def row(
