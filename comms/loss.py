@@ -41,7 +41,6 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
-from scipy.special import ndtri
 
 MODELS = ("perfect", "bernoulli", "gilbert-elliott")
 JITTER_DISTS = ("uniform", "normal")
@@ -161,6 +160,8 @@ class Link:
             if spec.jitter_dist == "uniform":
                 offset = (2.0 * u[:, 2] - 1.0) * spec.jitter  # [s] in [-jitter, +jitter)
             else:
+                from scipy.special import ndtri  # here: importing scipy costs every process ~0.2 s
+
                 with np.errstate(divide="ignore"):  # ndtri(0) = -inf, clipped to 0 s below
                     offset = ndtri(u[:, 2]) * spec.jitter  # [s] normal(0, jitter)
             total = np.maximum(spec.delay + offset, 0.0)  # [s]

@@ -67,6 +67,9 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument("--progress", action="store_true", help="print 't <sim time>' lines on stdout")
     w.add_argument("--zenoh-config", help="a Zenoh JSON5 config file to start from (TLS, access control)")
     w.add_argument("--observers", type=int, default=0, help="wait for this many viewer bridges to join")
+    w.add_argument(
+        "--no-validate", action="store_true", help="skip the planner and map checks (the launcher did them)"
+    )
 
     sw = sub.add_parser("sweep", help="run a grid of --set values x seeds; means and 95%% CIs")
     sw.add_argument("scenario", help="built-in scenario name or a .toml path")
@@ -181,10 +184,10 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
 def cmd_world(args: argparse.Namespace) -> int:
     from comms import session
     from world.runtime import WorldOptions, serve
-    from world.scenario import ScenarioError
+    from world.scenario import ScenarioError, load_scenario
 
     try:
-        scenario = load(args)
+        scenario = load_scenario(args.scenario, _overrides(args)) if args.no_validate else load(args)
     except ScenarioError as e:
         return _fail(str(e))
     listen = args.listen or session.endpoint(session.LOOPBACK, 7447)

@@ -86,7 +86,16 @@ class Launch:
     def start(self) -> subprocess.Popen[bytes]:
         self.out.mkdir(parents=True, exist_ok=True)
         r = self.req
-        world_args = ["world", r.source, "--run", r.run_id, "--listen", self.endpoint, "--progress"]
+        world_args = [
+            "world",
+            r.source,
+            "--run",
+            r.run_id,
+            "--listen",
+            self.endpoint,
+            "--progress",
+            "--no-validate",
+        ]
         world_args += ["--result", str(self.out / "result.json")]
         for o in r.overrides:
             world_args += ["--set", o]

@@ -1,4 +1,4 @@
-"""Shared helpers for tests that run the real command as real processes."""
+"""Shared helpers for tests that run the real command as real processes (import from tests)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,6 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import pytest
 
 
 @dataclass(frozen=True)
@@ -29,13 +27,3 @@ def rasteirinho(*args: str, out: Path | None = None, timeout: float = 240.0) -> 
     result_file = out / "result.json" if out is not None else None
     result = json.loads(result_file.read_text()) if result_file and result_file.exists() else None
     return CliRun(p.returncode, p.stdout, p.stderr, result)
-
-
-@pytest.fixture
-def run_cli(tmp_path: Path):
-    counter = iter(range(1000))
-
-    def go(*args: str, timeout: float = 240.0) -> CliRun:
-        return rasteirinho(*args, out=tmp_path / f"run{next(counter)}", timeout=timeout)
-
-    return go
