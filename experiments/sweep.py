@@ -415,10 +415,12 @@ def plot(summaries: Sequence[PointSummary], axes: Sequence[Axis], out: Path) -> 
         lines: dict[tuple[str, ...], dict[str, PointSummary]] = {}
         for s in summaries:
             lines.setdefault(tuple(s.point.values[j] for j in others), {})[s.point.values[i]] = s
-        fig = Figure(figsize=(13, 7), layout="constrained")
+        cols = 4
+        rows = math.ceil(len(SUMMARY) / cols)
+        fig = Figure(figsize=(16, 3.5 * rows), layout="constrained")
         FigureCanvasAgg(fig)
         for k, (metric, head) in enumerate(SUMMARY):
-            ax = fig.add_subplot(2, 3, k + 1)
+            ax = fig.add_subplot(rows, cols, k + 1)
             for label, by_value in lines.items():
                 est = [by_value[v].metrics[metric] if v in by_value else None for v in axis.values]
                 ys = [e.mean if e else math.nan for e in est]
