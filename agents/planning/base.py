@@ -12,7 +12,8 @@ parameters (with the nearest valid spelling), wrong types and out-of-range value
 one module-level dict, filled once at import by the decorators and never mutated afterwards.
 
 Shared parameters (``PlannerParams``) on every planner: ``k_att``, ``k_rep``, ``alpha``,
-``d_min``, ``d_max`` [paper] and ``goal_horizon``.
+``d_min``, ``d_max`` [paper], ``goal_horizon`` and ``point_d_max`` (the danger distance of
+obstacle points and other agents, see ``forces``).
 
 ``goal_horizon`` is OUR CHOICE (default on): an obstacle (occupied cell, obstacle point or agent)
 that is farther from the robot than the goal is does not repel. Without it, with the paper's α = 0

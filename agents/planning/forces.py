@@ -9,8 +9,9 @@ Plain-float helpers, each one term of the resultant:
   distance"; it gives no value: 1.5 m is our choice — with 2.7 m and constant danger a robot
   parked at its goal closes a 6 m corridor to everyone else);
 - ``point_repulsion``: obstacle points (the held camera point, peers' shared points) repel like
-  points, with the same ``point_d_max`` as agents (a point is all the robot knows of an unmapped
-  or moving obstacle; with 2.7 m of constant danger it could not pass one in the lab's corridor), Σ_i K_rep U(|p - q_i|) n̂_i. Our choice among "sum" and "strongest": the sum, so two
+  points, Σ_i K_rep U(|p - q_i|) n̂_i, with the same ``point_d_max`` as agents (a point is all
+  the robot knows of an unmapped or moving obstacle; with 2.7 m of constant danger it could not
+  pass one in the lab's corridor). Our choice among "sum" and "strongest": the sum, so two
   distinct shared obstacles both push and a duplicate of one point (the same obstacle seen by the
   robot and shared by a peer) at most doubles its push.
 

@@ -1,0 +1,75 @@
+"""Cost of one ``plan()`` call per registered planner on the ``lab`` map (agents/planning).
+
+The view holds two peers (agents) and one held obstacle point, as in the issue's target; the robot
+sits in the lower corridor inside the danger zone of the central cell and its protuberance, so
+every force term is active. Two figures per planner:
+
+- steady: the memory returned by the previous call is fed back (what a closed loop does: an
+  auxiliary point or a 90° side, once chosen, is only checked);
+- fresh: memory None on every call (the worst case for ``vff-com-aux``, which then places its
+  auxiliary point on every call).
+
+Run: ``.venv/bin/python bench/planners.py`` (``--calls N``, ``--repeat R``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from agents.planning import KnownMap, PlannerView, make_planner, planner_names
+from world.maps import lab
+
+POSITION = (9.0, 4.5)  # [m] below the cell, 2 m from its protuberance: every map term is active
+GOAL = (1.5, 9.9)  # [m] the paper's T2 goal, behind the cell (|β| > 60°: an auxiliary point)
+AGENTS = np.array([[10.2, 3.8, 0.2], [7.9, 3.7, 0.2]])  # two peers (x, y, radius), in range [m]
+POINTS = np.array([[9.6, 5.2]])  # one held camera point, in range [m]
+VARIANTS = {
+    "vff": [{}, {"repulsion": "window-sum"}],
+    "vff-com": [{}, {"weights": "variable"}],
+    "vff-com-aux": [{}, {"weights": "variable"}, {"placement": "boundary"}],
+}
+
+
+def time_calls(planner: object, view: PlannerView, calls: int, feed_memory: bool) -> float:
+    """Mean wall time per plan() call [µs]."""
+    plan = planner.plan  # type: ignore[attr-defined]
+    memory = None
+    start = time.perf_counter()
+    for _ in range(calls):
+        v = PlannerView(view.map, view.position, view.heading, view.goal, view.points, view.agents, memory)
+        out = plan(v)
+        if feed_memory:
+            memory = out.memory
+    return (time.perf_counter() - start) / calls * 1e6
+
+
+def main(calls: int, repeat: int) -> None:
+    t0 = time.perf_counter()
+    known = KnownMap.from_dict(lab().known())
+    build_ms = (time.perf_counter() - t0) * 1e3
+    view = PlannerView(known, POSITION, 0.0, GOAL, POINTS, AGENTS)
+    print(
+        f"KnownMap.from_dict(lab) {build_ms:.1f} ms, grid {known.shape}, {len(known.components)} components"
+    )
+    print(f"{'planner':<44} {'steady [µs]':>12} {'fresh [µs]':>12}   active components")
+    for name in planner_names():
+        for extra in VARIANTS.get(name, [{}]):
+            planner = make_planner({"name": name, **extra})
+            planner.plan(view)  # warm caches
+            steady = statistics.median(time_calls(planner, view, calls, True) for _ in range(repeat))
+            fresh = statistics.median(time_calls(planner, view, calls, False) for _ in range(repeat))
+            label = name + "".join(f" {k}={v}" for k, v in extra.items())
+            active = [k for k, v in planner.plan(view).components.items() if v != (0.0, 0.0)]
+            print(f"{label:<44} {steady:>12.1f} {fresh:>12.1f}   {', '.join(active)}")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--calls", type=int, default=2000)
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    main(args.calls, args.repeat)
