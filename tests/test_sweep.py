@@ -81,7 +81,10 @@ def _result(a_arrived: bool = True, collisions: int = 0) -> dict:
             "arrived": arrived, "time_to_goal": ttg if arrived else None, "path_length": path,
             "min_clearance": 0.5, "min_agent_distance": dist, "collisions": collisions, "iae": 1.0,
             "avg_speed": 0.1, "loc_rmse": 0.01, "crashed_at": None,
-            "net": {"sent": 100, "received": recv, "dropped": drop},
+            "net": {
+                "sent": 100, "received": recv, "dropped": drop,
+                "links": {"x": {"pose": {"received": recv, "delivered": recv - drop}}},
+            },
         }  # fmt: skip
 
     return {
@@ -96,7 +99,8 @@ def test_run_aggregates() -> None:
     agg = sweep.aggregates(_result())
     assert agg == {
         "collision": 0, "success": 1, "mean_time_to_goal": 45.0, "mean_path_length": 6.5,
-        "min_agent_distance": 0.8, "observed_loss": 0.25,
+        "min_agent_distance": 0.8, "observed_loss": 0.25, "observed_loss_pose": 0.25,
+        "observed_loss_obstacle": None,
     }  # fmt: skip
     agg = sweep.aggregates(_result(a_arrived=False, collisions=1))
     assert (agg["collision"], agg["success"], agg["mean_time_to_goal"]) == (1, 0, 50.0)
