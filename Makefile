@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 SCENARIO ?= t3
 ARGS ?=
 
-.PHONY: run test setup lint bench clean
+.PHONY: run test setup lint bench clean browser
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -19,9 +19,15 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(BIN)/rasteirinho run $(SCENARIO) $(ARGS)
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/ruff check .
 	$(BIN)/pytest -q
+
+# Headless Chromium for the web-viewer test (Debian's package; needs root, else the test says why it skips)
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
+	  echo "chromium not installed: the web viewer test will be skipped"; }
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
