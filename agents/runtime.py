@@ -5,13 +5,19 @@ waits until it has heard every peer message up to the watermarks the world sent 
 counted), passes them in sequence order through its receiver-side loss model, runs the pipeline,
 and publishes its peer messages, then its ``Command`` (which carries its own latest sequence
 number), then telemetry. It exits when the world says the run is done (status 0) or when the
-world's liveliness token disappears (status 1).
+world's liveliness token disappears (status 1, also while it waits for its configuration).
+
+Everything heard is decoded strictly and checked for plausibility (``agents.guard``) in the Zenoh
+callbacks; refusals are counted by reason and reported in every ``Command`` and in telemetry.
+After a stall (SIGSTOP, then SIGCONT) the queued Senses are all valid and in order, and only the
+newest is acted on.
 """
 
 from __future__ import annotations
 
 import queue
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -20,15 +26,22 @@ import zenoh
 
 from agents import pipeline
 from agents.config import AgentConfig, from_config
+from agents.guard import Guard, Rejections
 from comms import messages, session
 from comms.keys import TOPICS, Keys
 from comms.loss import DelayQueue, Ledger, Link, compact
 
 PeerMessage = messages.Pose | messages.Obstacle
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
+SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
+MAX_PENDING = 1024  # buffered messages per peer (a flood before the first Sense)
 
 
 class ConfigUnavailableError(RuntimeError):
+    pass
+
+
+class WorldUnreachableError(RuntimeError):
     pass
 
 
@@ -40,45 +53,83 @@ class AgentOptions:
     config_timeout: float = 30.0  # [s] wall time to wait for the world's config reply
     watermark_timeout: float = 2.0  # [s] wall time to wait for peer messages before a tick
     zenoh_config: str | None = None
+    access: str | None = None  # JSON overlay with this agent's Zenoh user and password (``run --secure``)
 
 
 class Inbox:
-    """Peer messages heard on ``net/*``, buffered per sender until their tick comes."""
+    """Peer messages heard on ``net/*``, buffered per sender until their tick comes.
 
-    def __init__(self, me: str, peers: tuple[str, ...]) -> None:
+    A message is refused (counted by reason) when it does not decode, names another sender than
+    its key, is implausible (``guard``), repeats a sequence number already heard, or runs more
+    than ``SEQ_SLACK`` past the sender's contiguous run (a peer's messages arrive in order over
+    reliable Zenoh, so a far-ahead number is forged; it would otherwise hold a slot that the
+    real message then could not take). Before the first Sense there is no bound: a (re)joining
+    agent hears peers that are far along already."""
+
+    def __init__(self, me: str, peers: tuple[str, ...], guard: Guard | None = None) -> None:
         self.me = me
+        self.guard = guard
         self._cond = threading.Condition()
         self._pending: dict[str, dict[int, tuple[str, PeerMessage]]] = {p: {} for p in peers}
-        self._upto = dict.fromkeys(peers, -1)  # highest seq with every seq below it heard
+        self._upto = dict.fromkeys(peers, -1)  # highest seq with every seq below it heard or given up
         self._seen = dict.fromkeys(peers, -1)  # highest seq accepted
-        self.rejected: dict[str, int] = {}
+        self._started = False  # a first Sense has set where the peers' sequences stand
+        self.rejections = Rejections()
 
-    def _reject(self, reason: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+    @property
+    def rejected(self) -> dict[str, int]:
+        return self.rejections.snapshot()
+
+    def start(self, watermarks: dict[str, int]) -> None:
+        """The first Sense: what lies below its watermarks and was not heard never will be (a
+        (re)joining agent missed it); from now on sequences are bounded by ``SEQ_SLACK``."""
+        with self._cond:
+            for p, w in watermarks.items():
+                if p in self._upto:
+                    self._upto[p] = max(self._upto[p], w)
+                    self._advance(p)
+            self._started = True
+
+    def _advance(self, sender: str) -> None:
+        while self._upto[sender] + 1 in self._pending[sender]:
+            self._upto[sender] += 1
 
     def on_sample(self, sample: zenoh.Sample) -> None:
         topic, sender = Keys.net_parts(str(sample.key_expr))
         if sender == self.me:
             return
+        if topic not in _KINDS:
+            self.rejections.add("unknown-topic")
+            return
+        if sender not in self._pending:
+            self.rejections.add("unknown-sender")
+            return
+        try:
+            msg = messages.decode(sample.payload.to_bytes(), _KINDS[topic])
+        except messages.DecodeError as e:
+            self.rejections.add(e.reason)
+            return
+        if msg.sender != sender:
+            self.rejections.add("spoofed-sender")
+            return
+        reason = self.guard.peer(msg) if self.guard is not None else None
+        if reason is not None:
+            self.rejections.add(reason)
+            return
         with self._cond:
-            if sender not in self._pending or topic not in _KINDS:
-                self._reject("unknown-sender")
+            pending = self._pending[sender]
+            if msg.seq <= self._upto[sender] or msg.seq in pending:
+                self.rejections.add("stale-seq")
                 return
-            try:
-                msg = messages.decode(sample.payload.to_bytes(), _KINDS[topic])
-            except messages.DecodeError as e:
-                self._reject(e.reason)
+            if self._started and msg.seq > self._upto[sender] + SEQ_SLACK:
+                self.rejections.add("seq-jump")
                 return
-            if msg.sender != sender:
-                self._reject("spoofed-sender")
+            if len(pending) >= MAX_PENDING:
+                self.rejections.add("inbox-full")
                 return
-            if msg.seq <= self._seen[sender] or msg.seq in self._pending[sender]:
-                self._reject("stale-seq")
-                return
-            self._pending[sender][msg.seq] = (topic, msg)
+            pending[msg.seq] = (topic, msg)
             self._seen[sender] = max(self._seen[sender], msg.seq)
-            while self._upto[sender] + 1 in self._pending[sender]:
-                self._upto[sender] += 1
+            self._advance(sender)
             self._cond.notify_all()
 
     def wait(self, watermarks: dict[str, int], timeout: float) -> bool:
@@ -91,7 +142,9 @@ class Inbox:
             return self._cond.wait_for(ready, timeout)
 
     def drain(self, watermarks: dict[str, int]) -> list[tuple[str, str, PeerMessage]]:
-        """Take every buffered message with seq <= its sender's watermark, in (sender, seq) order."""
+        """Take every buffered message with seq <= its sender's watermark, in (sender, seq) order.
+        What is still missing below a watermark by now is given up on (the wait timed out), so
+        one lost message costs one timeout, not one per tick."""
         out: list[tuple[str, str, PeerMessage]] = []
         with self._cond:
             for sender in sorted(self._pending):
@@ -100,6 +153,8 @@ class Inbox:
                 for seq in sorted(s for s in buf if s <= wm):
                     topic, msg = buf.pop(seq)
                     out.append((sender, topic, msg))
+                self._upto[sender] = max(self._upto[sender], wm)
+                self._advance(sender)
         return out
 
 
@@ -107,23 +162,42 @@ class AgentRuntime:
     def __init__(self, opts: AgentOptions) -> None:
         self.opts = opts
         self.keys = Keys(opts.run)
-        self._sense: queue.Queue[bytes] = queue.Queue()
+        self._sense: queue.Queue[messages.Sense] = queue.Queue()
         self._done = threading.Event()
         self._world_seen = threading.Event()
         self._world_gone = threading.Event()
         self._stop = threading.Event()
         self.ledger = Ledger()
-        self.rejected: dict[str, int] = {}
+        self.rejections = Rejections()
+        self._last_heard = -1  # tick of the last plausible Sense heard (Zenoh thread)
+        self._inbox: Inbox | None = None
         self.watermark_timeouts = 0
         self.skipped_ticks = 0
+
+    def _on_sense(self, sample: zenoh.Sample, guard: Guard) -> None:
+        try:
+            sense = messages.decode(sample.payload.to_bytes(), messages.Sense)
+        except messages.DecodeError as e:
+            self.rejections.add(e.reason)
+            return
+        reason = guard.sense(sense, self._last_heard)  # one Zenoh thread per subscriber: in order
+        if reason is not None:
+            self.rejections.add(reason)
+            return
+        self._last_heard = sense.tick
+        self._sense.put(sense)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
             st = messages.decode(sample.payload.to_bytes(), messages.RunState)
         except messages.DecodeError as e:
-            self.rejected[e.reason] = self.rejected.get(e.reason, 0) + 1
+            self.rejections.add(e.reason)
             return
-        if st.phase == "done":
+        if st.phase not in ("running", "done"):
+            self.rejections.add("bad-phase")
+        elif st.phase == "done" and st.tick < self._last_heard:
+            self.rejections.add("stale-state")  # the world ends a run after the last Sense it sent
+        elif st.phase == "done":
             self._done.set()
 
     def _on_world(self, sample: zenoh.Sample) -> None:
@@ -134,7 +208,7 @@ class AgentRuntime:
 
     def fetch_config(self, z: zenoh.Session) -> AgentConfig:
         deadline = time.monotonic() + self.opts.config_timeout
-        while time.monotonic() < deadline and not self._stop.is_set():
+        while time.monotonic() < deadline and not self._stop.is_set() and not self._world_gone.is_set():
             for reply in z.get(self.keys.config(self.opts.id), timeout=1.0):
                 if reply.ok is None:
                     continue
@@ -145,12 +219,25 @@ class AgentRuntime:
 
     def run(self) -> int:
         opts, keys = self.opts, self.keys
-        z = session.open_client_session(opts.connect, opts.zenoh_config)
+        try:
+            z = session.open_unless(
+                self._stop,
+                lambda: session.open_client_session(
+                    opts.connect, opts.zenoh_config, opts.access, timeout=opts.config_timeout
+                ),
+            )
+        except zenoh.ZError as e:
+            why = str(e).split(" at /", 1)[0]  # drop the Rust source location
+            raise WorldUnreachableError(f"cannot reach the world at {opts.connect}: {why}") from None
+        if z is None:
+            return 1  # stopped while connecting
         try:
             z.liveliness().declare_subscriber(keys.alive("world", "main"), self._on_world, history=True)
             config = self.fetch_config(z)
-            inbox = Inbox(opts.id, config.peers)
-            z.declare_subscriber(keys.sense(opts.id), lambda s: self._sense.put(s.payload.to_bytes()))
+            guard = Guard(config)
+            inbox = Inbox(opts.id, config.peers, guard)
+            self._inbox = inbox
+            z.declare_subscriber(keys.sense(opts.id), lambda s: self._on_sense(s, guard))
             z.declare_subscriber(keys.all_net, inbox.on_sample)
             z.declare_subscriber(keys.state, self._on_state)
             block = zenoh.CongestionControl.BLOCK
@@ -159,7 +246,6 @@ class AgentRuntime:
             tele_pub = z.declare_publisher(keys.telemetry(opts.id))
             token = z.liveliness().declare_token(keys.alive("agent", opts.id))
             status = self._loop(config, inbox, cmd_pub, net_pub, tele_pub)
-            self.rejected.update({f"net:{k}": v for k, v in inbox.rejected.items()})
             token.undeclare()
             return status
         finally:
@@ -181,9 +267,10 @@ class AgentRuntime:
         delayed = DelayQueue()
         state = pipeline.initial_state(config)
         sent = received = dropped = 0
+        first = True
         while not self._stop.is_set():
             try:
-                payload = self._sense.get(timeout=0.1)
+                sense = self._sense.get(timeout=0.1)
             except queue.Empty:
                 if self._done.is_set():
                     return 0
@@ -191,13 +278,11 @@ class AgentRuntime:
                     return 1
                 continue
             while not self._sense.empty():  # behind (stopped, then continued): act on the newest
-                payload = self._sense.get_nowait()
+                sense = self._sense.get_nowait()
                 self.skipped_ticks += 1
-            try:
-                sense = messages.decode(payload, messages.Sense)
-            except messages.DecodeError as e:
-                self.rejected[e.reason] = self.rejected.get(e.reason, 0) + 1
-                continue
+            if first:
+                inbox.start(sense.watermarks)
+                first = False
             if not inbox.wait(sense.watermarks, self.opts.watermark_timeout):
                 self.watermark_timeouts += 1
             for sender, topic, msg in inbox.drain(sense.watermarks):
@@ -223,11 +308,20 @@ class AgentRuntime:
                 received=received,
                 dropped=dropped,
                 links=compact(self.ledger),
+                rejected=self.rejected,
             )
             cmd_pub.put(messages.encode(cmd))
             data = pipeline.telemetry(out, state)
+            data["rejected"] = cmd.rejected
+            data.update(sent=sent, links=cmd.links, depth=sense.depth)  # for the viewer
             tele_pub.put(messages.encode(messages.Telemetry(config.id, sense.tick, sense.t, data)))
         return 1
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        """Every refusal so far by reason; the inbox's under ``net:<reason>``."""
+        net = self._inbox.rejections.snapshot("net:") if self._inbox is not None else {}
+        return {**self.rejections.snapshot(), **net}
 
     def stop(self) -> None:
         self._stop.set()
@@ -241,4 +335,8 @@ def serve(opts: AgentOptions) -> int:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
-    return rt.run()
+    try:
+        return rt.run()
+    except (ConfigUnavailableError, WorldUnreachableError) as e:
+        print(f"rasteirinho agent {opts.id}: {e}", file=sys.stderr)
+        return 1

@@ -51,6 +51,10 @@ class Keys:
         return f"{self.prefix}/truth"
 
     @property
+    def scene(self) -> str:
+        return f"{self.prefix}/scene"
+
+    @property
     def state(self) -> str:
         return f"{self.prefix}/state"
 

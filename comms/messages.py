@@ -72,6 +72,7 @@ class Command:
     received: int  # peer net messages heard so far (before the loss model)
     dropped: int  # of those, dropped by the loss model
     links: dict[str, tuple[int, ...]]  # "<sender>/<topic>" -> ledger counts (comms.loss.compact)
+    rejected: dict[str, int] = dataclasses.field(default_factory=dict)  # refusals by reason (agents.guard)
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,8 +149,18 @@ class Config:
     map: Json  # known map: bounds and mapped shapes (world.maps.KnownMapSpec.to_dict)
 
 
-Message = Sense | Command | Pose | Obstacle | Telemetry | Truth | RunState | Config
-M = TypeVar("M", Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config)
+@dataclass(frozen=True, slots=True)
+class Scene:
+    """World -> viewer (queryable reply on ``rst/<run>/scene``): everything static about the run."""
+
+    KIND: ClassVar[str] = "scene"
+    VERSION: ClassVar[int] = 1
+    geometry: Json  # every static shape, mapped or not (world.maps.MapGeometry.to_dict)
+    scenario: Json  # the resolved scenario (world.scenario.scenario_to_dict)
+
+
+Message = Sense | Command | Pose | Obstacle | Telemetry | Truth | RunState | Config | Scene
+M = TypeVar("M", Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
 
 
 # --------------------------------------------------------------------------- arrays
@@ -271,12 +282,14 @@ class _Schema:
 def _schema(cls: type) -> _Schema:
     hints = typing.get_type_hints(cls, globalns={**globals(), "Json": Any})
     fs = [f for f in dataclasses.fields(cls)]
-    required = frozenset(f.name for f in fs if f.default is dataclasses.MISSING)
+    required = frozenset(
+        f.name for f in fs if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    )
     return _Schema(cls, tuple(f.name for f in fs), tuple(_checker(hints[f.name]) for f in fs), required)
 
 
 _SCHEMAS: dict[str, _Schema] = {
-    c.KIND: _schema(c) for c in (Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config)
+    c.KIND: _schema(c) for c in (Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
 }
 
 

@@ -7,6 +7,7 @@ key, flag); 1 an internal failure; 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 BAD_INPUT = 2
+INTERRUPTED = 130
 
 
 def _speed(text: str) -> float | None:
@@ -40,6 +42,19 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _network_args(p: argparse.ArgumentParser) -> None:
+    """Where and how the run's processes talk (docs/security.md)."""
+    p.add_argument("--zenoh-config", type=Path, help="a Zenoh JSON5 file every process starts from (TLS)")
+    p.add_argument(
+        "--listen-host", default=None, help="address the world listens on (default 127.0.0.1: loopback only)"
+    )
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="per-process Zenoh users and access control: each agent may publish only its own keys",
+    )
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="rasteirinho", description="Multi-robot VFF navigation over lossy networks"
@@ -54,6 +69,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--web", action="store_true", help="serve the Rerun web viewer on localhost")
     run.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun recording")
     run.add_argument("--plot", type=Path, metavar="DIR", help="write DIR/<scenario>.png of the trajectories")
+    _network_args(run)
 
     sc = sub.add_parser("scenarios", help="list built-in scenarios, or `scenarios show NAME`")
     sc.add_argument("action", nargs="?", choices=["show"])
@@ -70,6 +86,11 @@ def parser() -> argparse.ArgumentParser:
     w.add_argument(
         "--no-validate", action="store_true", help="skip the planner and map checks (the launcher did them)"
     )
+    w.add_argument("--access", help="Zenoh users and access control written by `run --secure` (JSON)")
+    w.add_argument("--lockstep-timeout", type=float, default=2.0, help="[s] wall time to wait for a command")
+    w.add_argument(
+        "--hold-limit", type=float, default=1.0, help="[s] sim time a stalled robot keeps its command"
+    )
 
     sw = sub.add_parser("sweep", help="run a grid of --set values x seeds; means and 95%% CIs")
     sw.add_argument("scenario", help="built-in scenario name or a .toml path")
@@ -82,11 +103,17 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--out", type=Path, required=True, help="sweep directory (rerun with it to resume)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar or table")
 
+    v = sub.add_parser("view", help="open a saved Rerun recording (native viewer, or --web)")
+    v.add_argument("recording", type=Path, metavar="FILE.rrd")
+    v.add_argument("--web", action="store_true", help="serve the web viewer on 127.0.0.1 and print its URL")
+    v.add_argument("--port", type=int, default=0, help="web viewer port (default: a free one)")
+
     a = sub.add_parser("agent", help="run only one agent process")
     a.add_argument("--run", required=True)
     a.add_argument("--id", required=True)
     a.add_argument("--connect", required=True, help="the world's Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     a.add_argument("--zenoh-config", help="a Zenoh JSON5 config file to start from")
+    a.add_argument("--access", help="this agent's Zenoh user and password, written by `run --secure` (JSON)")
     return ap
 
 
@@ -112,6 +139,7 @@ def load(args: argparse.Namespace) -> Any:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from comms import session
     from experiments import launcher, report
     from world.scenario import ScenarioError
 
@@ -135,6 +163,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         viz.append("--web")
     if args.save:
         viz += ["--save", str(args.save.resolve())]
+    if args.secure and args.zenoh_config and viz:
+        return _fail(
+            "--secure with --zenoh-config cannot start a viewer (it takes one config file); drop one"
+        )
+    host = args.listen_host or session.LOOPBACK
+    if host not in (session.LOOPBACK, "localhost"):
+        print(
+            f"rasteirinho: warning: the world listens on {host}: reachable from other hosts", file=sys.stderr
+        )
     req = launcher.RunRequest(
         source=args.scenario,
         overrides=req.overrides,
@@ -142,6 +179,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         run_id=req.run_id,
         out=out,
         viz_args=tuple(viz),
+        host=host,
+        zenoh_config=args.zenoh_config,
+        secure=args.secure,
     )
     t0 = time.monotonic()
     outcome = report.run_with_progress(req, scenario, quiet=args.quiet)
@@ -198,6 +238,9 @@ def cmd_world(args: argparse.Namespace) -> int:
         result=args.result,
         zenoh_config=args.zenoh_config,
         observers=args.observers,
+        access=args.access,
+        lockstep_timeout=args.lockstep_timeout,
+        hold_limit=args.hold_limit,
     )
     last = [0.0]
 
@@ -219,7 +262,10 @@ def cmd_agent(args: argparse.Namespace) -> int:
         check_name("agent", args.id)
     except ValueError as e:
         return _fail(str(e))
-    return serve(AgentOptions(run=args.run, id=args.id, connect=args.connect, zenoh_config=args.zenoh_config))
+    opts = AgentOptions(
+        run=args.run, id=args.id, connect=args.connect, zenoh_config=args.zenoh_config, access=args.access
+    )
+    return serve(opts)
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
@@ -237,16 +283,42 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return run_sweep(spec)
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    """The viewer is viz's business (the only package that imports rerun): run it as a process."""
+    import subprocess
+
+    if not args.recording.is_file():
+        return _fail(f"{args.recording}: no such recording; pass a .rrd written by `run --save`")
+    cmd = [sys.executable, "-m", "viz.view", str(args.recording), "--port", str(args.port)]
+    if args.web:
+        cmd.append("--web")
+    try:
+        return subprocess.call(cmd)
+    except KeyboardInterrupt:
+        return 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = parser().parse_args(argv)
+    # SIGTERM before a command installs its own handling (during start-up) is an interrupt too
+    signal.signal(signal.SIGTERM, _interrupt)
     handlers = {
         "run": cmd_run,
         "scenarios": cmd_scenarios,
         "world": cmd_world,
         "agent": cmd_agent,
         "sweep": cmd_sweep,
+        "view": cmd_view,
     }
-    return handlers[args.command](args)
+    try:
+        args = parser().parse_args(argv)
+        return handlers[args.command](args)
+    except KeyboardInterrupt:
+        print("rasteirinho: interrupted", file=sys.stderr)
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -2,7 +2,12 @@
 
 Children get their own process group and a parent-death signal, so Ctrl-C, SIGTERM or the
 launcher dying leaves no process behind; the world writes ``result.json`` atomically itself, so a
-killed launcher never takes a finished result with it.
+killed launcher never takes a finished result with it. A stop that arrives while the processes
+are still being started prevents the rest from starting (tests/test_faults.py interrupts runs at
+random instants, start-up included).
+
+``secure`` runs (docs/security.md) get fresh Zenoh credentials per process in ``OUT/.zenoh/``
+(private, removed when the run ends) and the world enforces Zenoh access control.
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ import ctypes
 import json
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
@@ -44,6 +50,8 @@ class RunRequest:
     host: str = session.LOOPBACK
     extra_world_args: tuple[str, ...] = ()
     viz_args: tuple[str, ...] = ()  # when given, a viewer bridge runs with these flags (viz.bridge)
+    zenoh_config: Path | None = None  # a Zenoh JSON5 file every process starts from (TLS, say)
+    secure: bool = False  # per-process Zenoh users and the world's access control
 
 
 @dataclass
@@ -68,24 +76,42 @@ class Launch:
         self.out = req.out
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self._stopping = threading.Event()
+        self._procs_lock = threading.Lock()  # spawning vs stopping: nothing starts after a stop
+        self.credentials: session.Credentials | None = None
 
-    def _spawn(self, name: str, args: list[str], stdout: int | None = None) -> subprocess.Popen[bytes]:
-        log = open(self.out / f"{name}.log", "wb")  # noqa: SIM115 - closed by the child's exit
-        p = subprocess.Popen(
-            args,
-            stdout=stdout if stdout is not None else log,
-            stderr=log,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-            preexec_fn=_die_with_parent,
-        )
-        log.close()
-        self.procs[name] = p
-        return p
+    def _spawn(self, name: str, args: list[str], stdout: int | None = None) -> subprocess.Popen[bytes] | None:
+        with self._procs_lock:
+            if self._stopping.is_set():
+                return None
+            log = open(self.out / f"{name}.log", "wb")  # noqa: SIM115 - closed by the child's exit
+            p = subprocess.Popen(
+                args,
+                stdout=stdout if stdout is not None else log,
+                stderr=log,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                preexec_fn=_die_with_parent,
+            )
+            log.close()
+            self.procs[name] = p
+            return p
 
-    def start(self) -> subprocess.Popen[bytes]:
+    def _snapshot(self) -> list[subprocess.Popen[bytes]]:
+        with self._procs_lock:
+            return list(self.procs.values())
+
+    def start(self) -> subprocess.Popen[bytes] | None:
+        """Spawn the run's processes; None if a stop came first (then nothing more starts)."""
         self.out.mkdir(parents=True, exist_ok=True)
         r = self.req
+        ids = [a.id for a in self.scenario.agents]
+        common: list[str] = ["--zenoh-config", str(r.zenoh_config)] if r.zenoh_config else []
+        access: dict[str, list[str]] = {}
+        if r.secure:
+            creds = session.write_credentials(self.out / ".zenoh", r.run_id, ids)
+            self.credentials = creds
+            access = {"world": ["--access", str(creds.world)]}
+            access |= {a: ["--access", str(creds.agents[a])] for a in ids}
         world_args = [
             "world",
             r.source,
@@ -96,7 +122,7 @@ class Launch:
             "--progress",
             "--no-validate",
         ]
-        world_args += ["--result", str(self.out / "result.json")]
+        world_args += ["--result", str(self.out / "result.json"), *common, *access.get("world", [])]
         for o in r.overrides:
             world_args += ["--set", o]
         if r.speed is not None:
@@ -105,66 +131,104 @@ class Launch:
         if r.viz_args:
             world_args += ["--observers", "1"]
             bridge = [sys.executable, "-m", "viz.bridge", "--run", r.run_id, "--connect", self.endpoint]
+            if self.credentials is not None:  # the bridge takes one file: its credentials
+                bridge += ["--zenoh-config", str(self.credentials.viewer)]
+            else:
+                bridge += common
             self._spawn("viz", [*bridge, *r.viz_args])
         world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
-        for a in self.scenario.agents:
-            self._spawn(
-                f"agent-{a.id}",
-                cli_command("agent", "--run", r.run_id, "--id", a.id, "--connect", self.endpoint),
-            )
+        for a in ids:
+            agent = ["agent", "--run", r.run_id, "--id", a, "--connect", self.endpoint]
+            self._spawn(f"agent-{a}", cli_command(*agent, *common, *access.get(a, [])))
         return world
 
     def watch(self, on_progress: Callable[[float], None] | None = None) -> RunOutcome:
-        world = self.procs["world"]
+        world = self.procs.get("world")
+        if world is None:  # stopped before the world was started
+            self._reap(timeout=GRACE)
+            return RunOutcome(130, None, "interrupted", self._snapshot())
         assert world.stdout is not None
         for line in world.stdout:  # "t <sim time>" lines until the world exits
             parts = line.split()
             if on_progress and len(parts) == 2 and parts[0] == b"t":
                 on_progress(float(parts[1]))
         status = world.wait()
-        self._reap(timeout=5.0)
+        # agents leave by themselves when the world goes (within ~0.3 s); one that never reached
+        # it (the world died starting up) would keep trying: stop it
+        self._reap(timeout=1.0, then=signal.SIGTERM)
+        self._remove_partial()
         result_path = self.out / "result.json"
         result = json.loads(result_path.read_text()) if result_path.exists() else None
+        procs = self._snapshot()
         if self._stopping.is_set():
-            return RunOutcome(130, result, "interrupted", list(self.procs.values()))
+            return RunOutcome(130, result, "interrupted", procs)
+        others = {n: p.returncode for n, p in self.procs.items() if n != "world"}
         if status != 0 or result is None:
             tail = _tail(self.out / "world.log")
-            return RunOutcome(
-                1, result, f"world exited with status {status}: {tail}", list(self.procs.values())
-            )
-        bad = {
-            n: p.returncode for n, p in self.procs.items() if n != "world" and p.returncode not in (0, None)
-        }
+            msg = f"world {_describe(status)}; agents exited with {others}"
+            return RunOutcome(1, result, f"{msg}: {tail}" if tail else msg, procs)
+        bad = {n: rc for n, rc in others.items() if rc not in (0, None)}
         msg = f"agents exited with {bad}" if bad else ""
-        return RunOutcome(0, result, msg, list(self.procs.values()))
+        return RunOutcome(0, result, msg, procs)
 
-    def _reap(self, timeout: float) -> None:
+    def _reap(self, timeout: float, then: int | None = None) -> None:
+        """Wait up to ``timeout`` [s] for every child; then signal ``then`` and wait ``GRACE``;
+        then kill what is left."""
         deadline = time.monotonic() + timeout
-        for p in self.procs.values():
+        for p in self._snapshot():
             with contextlib.suppress(subprocess.TimeoutExpired):
                 p.wait(max(0.0, deadline - time.monotonic()))
+        if then is not None:
+            left = [p for p in self._snapshot() if p.poll() is None]
+            for p in left:
+                _signal(p, then)
+            deadline = time.monotonic() + GRACE
+            for p in left:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(max(0.0, deadline - time.monotonic()))
         self.kill_all()
 
     def stop(self) -> None:
         """Ask every child to stop (SIGTERM), then kill what is left after a grace period."""
-        self._stopping.set()
-        for p in self.procs.values():
+        with self._procs_lock:
+            self._stopping.set()
+            procs = list(self.procs.values())
+        for p in procs:
             _signal(p, signal.SIGTERM)
         deadline = time.monotonic() + GRACE
-        for p in self.procs.values():
+        for p in procs:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 p.wait(max(0.0, deadline - time.monotonic()))
         self.kill_all()
 
     def kill_all(self) -> None:
-        for p in self.procs.values():
+        for p in self._snapshot():
             if p.poll() is None:
                 _signal(p, signal.SIGKILL)
                 p.wait()
 
+    def _remove_partial(self) -> None:
+        """A world killed while writing leaves its temporary file (never a partial result.json)."""
+        for tmp in self.out.glob(".result.json.*.tmp"):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+
+    def cleanup(self) -> None:
+        """Remove this run's credentials (a finished run needs them no more) and partial files."""
+        if self.credentials is not None:
+            shutil.rmtree(self.credentials.directory, ignore_errors=True)
+        self._remove_partial()
+
+
+def _describe(status: int) -> str:
+    if status < 0:
+        with contextlib.suppress(ValueError):
+            return f"was killed by {signal.Signals(-status).name}"
+    return f"exited with status {status}"
+
 
 def _signal(p: subprocess.Popen[bytes], sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError):
+    with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(p.pid, sig)
 
 
@@ -195,6 +259,7 @@ def run(
         return launch.watch(on_progress)
     finally:
         launch.kill_all()
+        launch.cleanup()
         if in_main:
             for sig, h in previous.items():
                 signal.signal(sig, h)

@@ -62,6 +62,22 @@ class MapGeometry:
             "circles": [[*s.center, s.radius] for s in self.shapes if isinstance(s, Circle) and s.mapped],
         }
 
+    def to_dict(self) -> dict[str, object]:
+        """Every static shape, mapped or not, as a plain dict (the viewer's scene)."""
+        return {
+            "bounds": list(self.bounds),
+            "polygons": [
+                {"points": [list(p) for p in s.points], "mapped": s.mapped, "name": s.name}
+                for s in self.shapes
+                if isinstance(s, Polygon)
+            ],
+            "circles": [
+                {"center": list(s.center), "radius": s.radius, "mapped": s.mapped, "name": s.name}
+                for s in self.shapes
+                if isinstance(s, Circle)
+            ],
+        }
+
     def segments(self, viewer: str | None = None) -> np.ndarray:
         """Edges of every polygon a camera of ``viewer`` can see, shape (M, 4) [x0, y0, x1, y1]."""
         segs = [

@@ -34,6 +34,7 @@ class AgentTrack:
     net: dict[str, int] = field(default_factory=lambda: {"sent": 0, "received": 0, "dropped": 0})
     links: dict[str, tuple[int, ...]] = field(default_factory=dict)  # ledger counts per sender/topic
     crashed_at: int | None = None
+    rejected: dict[str, int] = field(default_factory=dict)  # messages the agent refused, by reason
     last: tuple[float, float, float] | None = None
     turn_sign: int = 0  # sign of the last heading rate above the dead band
     turn_reversals: int = 0  # times the heading rate changed sign (oscillation)
@@ -121,6 +122,7 @@ class Metrics:
                 "heading_rmse_deg": math.degrees(math.sqrt(tr.heading_sq / tr.loc_n)) if tr.loc_n else None,
                 "net": {**tr.net, "links": expand(tr.links)},
                 "crashed_at": tr.crashed_at,
+                "rejected": dict(tr.rejected),
                 "final_pose": list(tr.last) if tr.last else None,
             }
         return out

@@ -4,6 +4,14 @@ Per tick k: publish one ``Sense`` per live agent (with every peer's watermark: t
 sequence it had published by the end of tick k-1), wait for every live agent's ``Command`` for
 tick k (bounded; a late agent keeps its last command and is counted), step the physics, publish
 the truth. The config queryable serves each agent its configuration and the known map.
+
+Faults (issue 7, tests/test_faults.py): an agent whose liveliness token disappears is marked
+crashed and its robot stopped (the motor watchdog); one whose command misses the lockstep timeout
+is marked stalled, its last command held for at most ``hold_limit`` of sim time and then zeroed,
+and it is not waited for again until it answers in time; a crashed agent that comes back fetches
+its config with a ``resume`` entry (tick, true pose, last sequence) and rejoins. Every such event
+is listed in ``result.json`` ``events`` with the tick and the wall-clock time it was observed.
+Commands that decode but are implausible (``world.guard``) are refused and counted by reason.
 """
 
 from __future__ import annotations
@@ -14,19 +22,23 @@ import queue
 import signal
 import threading
 import time
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from comms import messages, session
 from comms.keys import Keys
+from world.guard import CommandGuard, limits
 from world.scenario import Scenario, agent_config, scenario_to_dict
 from world.sim import CommandIn, Sim
 
 STOP = CommandIn(0.0, 0.0, (), False)
+MAX_QUEUED = 4096  # plausible commands buffered between ticks; past this (a flood) dropped, counted
 
 
 @dataclass(frozen=True)
@@ -40,6 +52,7 @@ class WorldOptions:
     join_timeout: float = 60.0  # [s] wall time to wait for every agent to join
     multicast: bool = False
     zenoh_config: str | None = None
+    access: str | None = None  # JSON overlay with the user dictionary and ACL (``run --secure``)
     observers: int = 0  # viewer bridges to wait for (alive/viewer/*) before the first tick
 
 
@@ -60,9 +73,12 @@ class WorldRuntime:
         self.keys = Keys(opts.run)
         self.sim = Sim(scenario)
         self.ids = [a.id for a in scenario.agents]
-        self._cmds: queue.Queue[tuple[str, bytes]] = queue.Queue()
+        self._cmds: queue.Queue[tuple[str, messages.Command]] = queue.Queue(MAX_QUEUED)
         self._alive: set[str] = set()
+        self._lost_at: dict[str, float] = {}  # agent -> wall time its liveliness token went [s]
+        self._back_at: dict[str, int] = {}  # agent -> tick during which its token (re)appeared
         self._alive_lock = threading.Lock()
+        self._count_lock = threading.Lock()
         self._joined = threading.Event()
         self._viewers: set[str] = set()
         self._viewers_joined = threading.Event()
@@ -70,25 +86,55 @@ class WorldRuntime:
         self.late_commands = 0
         self.events: list[dict[str, Any]] = []  # crashes, rejoins, stalls, in order
         self._stalled: dict[str, int] = {}  # agent -> tick its commands stopped arriving in time
+        self._catching_up: set[str] = set()  # stalled agents heard from again (a stale command)
+        self._missed: set[str] = set()  # rejoining agents that were waited for and did not answer
         self._crashed: set[str] = set()
         self._seqs = dict.fromkeys(self.ids, -1)
+        self._cmd_tick = dict.fromkeys(self.ids, -1)  # tick of each agent's last accepted command
+        self.commands = dict.fromkeys(self.ids, 0)  # accepted commands per agent
+        self.guard = CommandGuard(
+            self.ids, {a.id: limits(a.controller) for a in scenario.agents}, self.sim.geometry.bounds
+        )
         # wall time per phase of the loop [s]: sensors+cameras+publish, waiting for commands
         # (the agents' pipelines and the messaging), physics+metrics
         self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0}
+        self._tick_wall = array("d")  # wall time of each tick [s], for percentiles
         self._stop = threading.Event()
 
     # -- callbacks (Zenoh threads)
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
-        self._cmds.put((Keys.last_chunk(str(sample.key_expr)), sample.payload.to_bytes()))
+        """Decode and check here, in Zenoh's thread: a flood of garbage never fills the queue."""
+        aid = Keys.last_chunk(str(sample.key_expr))
+        if aid not in self._seqs:
+            self._count("unknown-agent")
+            return
+        try:
+            cmd = messages.decode(sample.payload.to_bytes(), messages.Command)
+        except messages.DecodeError as e:
+            self._count(e.reason)
+            return
+        reason = self.guard.check(aid, cmd)
+        if reason is not None:
+            self._count(reason)
+            return
+        try:
+            self._cmds.put_nowait((aid, cmd))
+        except queue.Full:
+            self._count("queue-full")
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         aid = Keys.last_chunk(str(sample.key_expr))
+        if aid not in self.ids:
+            self._count("unknown-agent-token")
+            return
         with self._alive_lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._alive.add(aid)
+                self._back_at[aid] = self.sim.tick
             else:
                 self._alive.discard(aid)
+                self._lost_at[aid] = time.time()
             if all(a in self._alive for a in self.ids):
                 self._joined.set()
 
@@ -110,23 +156,33 @@ class WorldRuntime:
             return
         cfg = agent_config(self.scenario, aid)
         if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
-            pose = list(self.sim.physics.pose(aid))
-            cfg["resume"] = {"tick": self.sim.tick, "pose": pose, "seq": self._seqs.get(aid, -1)}
+            tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
+            cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self._seqs.get(aid, -1)}
         reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
         query.reply(self.keys.config(aid), messages.encode(reply))
 
+    def _on_scene(self, query: zenoh.Query) -> None:
+        scene = messages.Scene(geometry=self.sim.geometry.to_dict(), scenario=scenario_to_dict(self.scenario))
+        query.reply(self.keys.scene, messages.encode(scene))
+
     def _count(self, reason: str) -> None:
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        with self._count_lock:  # from Zenoh threads and the loop
+            self.rejected[reason] = self.rejected.get(reason, 0) + 1
+
+    def _event(self, tick: int, agent: str, event: str, wall: float | None = None) -> None:
+        wall = time.time() if wall is None else wall
+        self.events.append({"tick": tick, "agent": agent, "event": event, "wall": round(wall, 4)})
 
     # -- the loop
 
     def run(self, on_tick: Callable[[int, float], None] | None = None) -> dict[str, Any]:
         opts, keys = self.opts, self.keys
-        z = session.open_world_session(opts.listen, opts.multicast, opts.zenoh_config)
+        z = session.open_world_session(opts.listen, opts.multicast, opts.zenoh_config, opts.access)
         wall0 = time.monotonic()
         completed = False
         try:
             z.declare_queryable(f"{keys.prefix}/config/*", self._on_config)
+            z.declare_queryable(keys.scene, self._on_scene)
             z.declare_subscriber(keys.all_cmd, self._on_cmd)
             z.liveliness().declare_subscriber(keys.all_alive("agent"), self._on_alive, history=True)
             token = z.liveliness().declare_token(keys.alive("world", "main"))
@@ -138,15 +194,17 @@ class WorldRuntime:
                 z.liveliness().declare_subscriber(keys.all_alive("viewer"), self._on_viewer, history=True)
             else:
                 self._viewers_joined.set()
-            if not self._wait(self._joined, opts.join_timeout):
+            if not self._wait(self._joined, opts.join_timeout) and not self._stop.is_set():
                 raise RuntimeError(f"not every agent joined within {opts.join_timeout:.0f} s")
-            if not self._wait(self._viewers_joined, opts.join_timeout):
+            if not self._wait(self._viewers_joined, opts.join_timeout) and not self._stop.is_set():
                 raise RuntimeError(f"the viewer bridge did not join within {opts.join_timeout:.0f} s")
             wall0 = time.monotonic()
-            self._loop(sense_pub, truth_pub, on_tick)
+            if not self._stop.is_set():
+                self._loop(sense_pub, truth_pub, on_tick)
             completed = not self._stop.is_set()
             state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
-            self._wait_agents_gone(3.0)
+            if completed:  # stopped: the launcher is stopping everyone; write the result now
+                self._wait_agents_gone(3.0)
             token.undeclare()
         finally:
             result = self.result(completed, time.monotonic() - wall0)
@@ -193,6 +251,7 @@ class WorldRuntime:
             self.timing["sense"] += t1 - t0
             self.timing["wait"] += t2 - t1
             self.timing["physics"] += t3 - t2
+            self._tick_wall.append(t3 - t0)
             truth = messages.Truth(
                 tick=sim.tick,
                 t=sim.t,
@@ -219,79 +278,113 @@ class WorldRuntime:
             if a not in live:
                 if a not in self._crashed:
                     self._crashed.add(a)
+                    self._stalled.pop(a, None)
                     track.crashed_at = track.crashed_at if track.crashed_at is not None else k
-                    self.events.append({"tick": k, "agent": a, "event": "crashed"})
+                    with self._alive_lock:
+                        lost = self._lost_at.get(a)
+                    self._event(k, a, "crashed", lost)
                 last[a] = STOP
                 continue
-            if a in self._crashed and a in got:
+            if a in self._crashed:
+                if a not in got:
+                    last[a] = STOP  # back on Zenoh but not driving yet
+                    if self._back_at.get(a, k) < k:
+                        self._missed.add(a)  # waited for in vain: not again until heard from
+                    continue
                 self._crashed.discard(a)
-                self.events.append({"tick": k, "agent": a, "event": "rejoined"})
+                self._missed.discard(a)
+                self._event(k, a, "rejoined")
             if a in got:
                 if a in self._stalled:
-                    self.events.append({"tick": k, "agent": a, "event": "resumed"})
+                    self._event(k, a, "resumed")
                     del self._stalled[a]
+                    self._catching_up.discard(a)
                 continue
             self.late_commands += 1
-            if a not in self._stalled and a not in self._crashed:
+            self._catching_up.discard(a)  # waited for again and late again: stalled still
+            if a not in self._stalled:
                 self._stalled[a] = k
-                self.events.append({"tick": k, "agent": a, "event": "stalled"})
+                self._event(k, a, "stalled")
             if a in self._stalled and k - self._stalled[a] >= hold_ticks:
                 last[a] = STOP  # held long enough: the motor watchdog stops the robot
 
     def _collect(self, k: int, seqs: dict[str, int], last: dict[str, CommandIn]) -> set[str]:
-        """Wait for the commands for tick ``k`` of every live agent that is not stalled (a stalled
-        agent is not waited for again until it answers in time); returns who answered."""
+        """Wait for the commands for tick ``k`` of every live agent that is not stalled or
+        crashed; returns who answered. A stalled agent is waited for again once it is heard from
+        (it is catching up), a crashed one once its token has been back since before this
+        tick's Sense went out (it has subscribed, so this Sense reached it)."""
         got: set[str] = set()
         deadline = time.monotonic() + self.opts.lockstep_timeout
+        with self._alive_lock:
+            back = {a for a in self._crashed - self._missed if self._back_at.get(a, k) < k}
+        excluded = (self._stalled.keys() - self._catching_up) | (self._crashed - back)
         while True:
-            waiting = self._live() - self._stalled.keys() - self._crashed - got
+            waiting = self._live() - excluded - got
             if not waiting or self._stop.is_set():
                 break
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 break
             try:
-                aid, payload = self._cmds.get(timeout=min(remaining, 0.05))
+                aid, cmd = self._cmds.get(timeout=min(remaining, 0.05))
             except queue.Empty:
                 continue
-            self._take(aid, payload, k, seqs, last, got)
+            self._take(aid, cmd, k, seqs, last, got)
         while True:  # commands already here from stalled or rejoined agents
             try:
-                aid, payload = self._cmds.get_nowait()
+                aid, cmd = self._cmds.get_nowait()
             except queue.Empty:
                 break
-            self._take(aid, payload, k, seqs, last, got)
+            self._take(aid, cmd, k, seqs, last, got)
         return got
 
     def _take(
         self,
         aid: str,
-        payload: bytes,
+        cmd: messages.Command,
         k: int,
         seqs: dict[str, int],
         last: dict[str, CommandIn],
         got: set[str],
     ) -> None:
-        if aid not in seqs:
-            self._count("unknown-agent")
-            return
-        try:
-            cmd = messages.decode(payload, messages.Command)
-        except messages.DecodeError as e:
-            self._count(e.reason)
-            return
+        """Take one decoded, plausible command if it is for this tick and in sequence."""
         if cmd.tick != k:
             self._count("stale-tick" if cmd.tick < k else "future-tick")
+            if cmd.tick < k and aid in self._stalled:
+                self._catching_up.add(aid)  # alive again: wait for it from the next tick on
+            self._missed.discard(aid)
+            return
+        if aid in got:  # one command per agent per tick: the first plausible one is the agent's
+            self._count("duplicate")
+            return
+        reason = self.guard.check_seq(cmd.seq, seqs[aid], k - self._cmd_tick[aid])
+        if reason is not None:
+            self._count(reason)
             return
         seqs[aid] = max(seqs[aid], cmd.seq)
+        self._cmd_tick[aid] = k
+        self.commands[aid] += 1
         last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
         track = self.sim.metrics.tracks[aid]
         track.net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
         track.links = cmd.links
+        track.rejected = dict(cmd.rejected)
         got.add(aid)
 
     def stop(self) -> None:
         self._stop.set()
+
+    def _tick_percentiles(self) -> dict[str, float] | None:
+        """Wall time per tick (sense + wait + physics, not pacing) [ms]: p50, p90, p99, max."""
+        if not self._tick_wall:
+            return None
+        ms = np.frombuffer(self._tick_wall, dtype=np.float64) * 1e3
+        p50, p90, p99 = np.percentile(ms, [50, 90, 99])
+        return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(ms.max())}
+
+    def _rejected(self) -> dict[str, int]:
+        with self._count_lock:
+            return dict(sorted(self.rejected.items()))
 
     def result(self, completed: bool, wall_time: float) -> dict[str, Any]:
         m = self.sim.metrics
@@ -307,7 +400,9 @@ class WorldRuntime:
             "collisions": m.collisions,
             "late_commands": self.late_commands,
             "timing": {k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
-            "rejected": dict(self.rejected),
+            "tick_ms": self._tick_percentiles(),
+            "rejected": self._rejected(),
+            "commands": dict(self.commands),
             "events": list(self.events),
             "trajectory_sha256": m.trajectory_sha256,
             "agents": m.agents(),
