@@ -102,6 +102,7 @@ def parser() -> argparse.ArgumentParser:
     sw.add_argument("--jobs", type=int, default=1, help="runs in parallel (default 1)")
     sw.add_argument("--out", type=Path, required=True, help="sweep directory (rerun with it to resume)")
     sw.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    sw.add_argument("--save-recordings", action="store_true", help="save a Rerun recording of every run")
 
     v = sub.add_parser("view", help="open a saved Rerun recording (native viewer, or --web)")
     v.add_argument("recording", type=Path, metavar="FILE.rrd")
@@ -279,6 +280,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         jobs=args.jobs,
         out=args.out,
         quiet=args.quiet,
+        save_recordings=args.save_recordings,
     )
     return run_sweep(spec)
 

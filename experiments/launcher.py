@@ -135,7 +135,8 @@ class Launch:
                 bridge += ["--zenoh-config", str(self.credentials.viewer)]
             else:
                 bridge += common
-            self._spawn("viz", [*bridge, *r.viz_args])
+            viz = self._spawn("viz", [*bridge, *r.viz_args], stdout=subprocess.PIPE)
+            threading.Thread(target=_relay, args=(viz, self.out / "viz.out"), daemon=True).start()
         world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
         for a in ids:
             agent = ["agent", "--run", r.run_id, "--id", a, "--connect", self.endpoint]
@@ -230,6 +231,17 @@ def _describe(status: int) -> str:
 def _signal(p: subprocess.Popen[bytes], sig: int) -> None:
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(p.pid, sig)
+
+
+def _relay(p: subprocess.Popen[bytes], copy: Path) -> None:
+    """The bridge's stdout (the web viewer's URL) reaches the user's terminal, and a file."""
+    assert p.stdout is not None
+    with open(copy, "wb") as f:
+        for line in p.stdout:
+            f.write(line)
+            f.flush()
+            sys.stderr.write(f"viewer: {line.decode(errors='replace')}")
+            sys.stderr.flush()
 
 
 def _tail(path: Path, lines: int = 3) -> str:

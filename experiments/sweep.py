@@ -457,6 +457,7 @@ class SweepSpec:
     seed_base: int = 0
     jobs: int = 1
     quiet: bool = False
+    save_recordings: bool = False  # each run also writes <run dir>/run.rrd through a viewer bridge
 
 
 class _Runner:
@@ -493,7 +494,8 @@ class _Runner:
         with contextlib.suppress(FileNotFoundError):
             (out / "result.json").unlink()  # an interrupted earlier attempt's must not be read
         overrides = (*job.point.overrides(self.axes), f"seed={job.seed}")
-        req = launcher.RunRequest(source=self.spec.source, overrides=overrides, out=out)
+        viz = ("--save", str((out / "run.rrd").resolve())) if self.spec.save_recordings else ()
+        req = launcher.RunRequest(source=self.spec.source, overrides=overrides, out=out, viz_args=viz)
         launch = launcher.Launch(req, scenario)
         t0 = time.monotonic()
         first: list[float] = []

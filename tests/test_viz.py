@@ -439,7 +439,7 @@ def test_web_viewer_loads_in_headless_chromium(tmp_path: Path) -> None:
     with open(said, "wb") as sink:
         p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=sink, stderr=subprocess.STDOUT)
     try:
-        url = _viewer_url([out / "viz.log", said], p, 30.0)
+        url = _viewer_url([said], p, 30.0)  # the command itself prints it
         assert url is not None and url.startswith("http://127.0.0.1:"), "the bridge printed no viewer URL"
         shot = tmp_path / "viewer.png"
         t0 = time.monotonic()
@@ -456,3 +456,28 @@ def test_web_viewer_loads_in_headless_chromium(tmp_path: Path) -> None:
         if p.poll() is None:
             p.kill()
             p.wait()
+
+
+def test_sweep_saves_one_recording_per_run(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "experiments.cli", "sweep", "t3", "--set", "comms.pose.loss=0,0.5"]
+    cmd += [
+        "--set",
+        "duration=5",
+        "--seeds",
+        "1",
+        "--jobs",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
+        "--save-recordings",
+    ]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=240, stdin=subprocess.DEVNULL)
+    assert p.returncode == 0, p.stderr
+    recordings = sorted(out.glob("runs/*/run.rrd"))
+    assert len(recordings) == 2
+    for path in recordings:
+        rec = rrd.read(path)
+        assert "world/agents/poses" in rec
+        assert rec["world/agents/poses"].sim_time().max() == pytest.approx(5.0)
