@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -11,6 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from harness import alive, descendants
 from support import rasteirinho
 
 
@@ -83,33 +83,6 @@ def test_two_runs_at_once_are_isolated(tmp_path: Path) -> None:
     assert runs[1].result["trajectory_sha256"] != alone.result["trajectory_sha256"]
 
 
-def _children(pid: int) -> set[int]:
-    """Every live descendant of ``pid`` (from /proc)."""
-    kids: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            kids.setdefault(ppid, []).append(int(entry))
-    out, todo = set(), [pid]
-    while todo:
-        for c in kids.get(todo.pop(), []):
-            out.add(c)
-            todo.append(c)
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupt_leaves_no_process(tmp_path: Path, sig: int) -> None:
     cmd = [
@@ -128,16 +101,16 @@ def test_interrupt_leaves_no_process(tmp_path: Path, sig: int) -> None:
     deadline = time.monotonic() + 30
     kids: set[int] = set()
     while time.monotonic() < deadline and len(kids) < 3:  # world + two agents
-        kids = _children(p.pid)
+        kids = descendants(p.pid)
         time.sleep(0.1)
     assert len(kids) >= 3, "the launcher never started its processes"
     time.sleep(2.0)  # mid-run
     p.send_signal(sig)
     p.wait(timeout=10)
     deadline = time.monotonic() + 3
-    while time.monotonic() < deadline and any(_alive(k) for k in kids):
+    while time.monotonic() < deadline and any(alive(k) for k in kids):
         time.sleep(0.05)
-    assert not [k for k in kids if _alive(k)], "child processes survived the interrupt"
+    assert not [k for k in kids if alive(k)], "child processes survived the interrupt"
     assert p.returncode == 130
 
 
