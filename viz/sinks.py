@@ -66,6 +66,21 @@ def rerun_executable() -> str | None:
     return str(exe) if exe.is_file() else shutil.which("rerun")
 
 
+def start_web_server(
+    exe: str, web_port: int = 0, grpc_port: int = 0
+) -> tuple[subprocess.Popen[bytes], int, int]:
+    """The wheel's ``rerun --serve-web`` bound to loopback (``rr.serve_web_viewer`` binds 0.0.0.0);
+    0 picks a free port. Returns the server and its (web, gRPC) ports."""
+    web_port, grpc_port = web_port or free_port(), grpc_port or free_port()
+    cmd = [exe, "--serve-web", "--bind", LOOPBACK, "--port", str(grpc_port)]
+    cmd += ["--web-viewer-port", str(web_port)]
+    env = {**os.environ, "RUST_LOG": "warn"}
+    server = subprocess.Popen(
+        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env, preexec_fn=die_with_parent
+    )
+    return server, web_port, grpc_port
+
+
 def web_url(web_port: int, grpc_port: int) -> str:
     proxy = f"rerun+http://{LOOPBACK}:{grpc_port}/proxy"
     return f"http://{LOOPBACK}:{web_port}/?url={urllib.parse.quote(proxy, safe='')}"
@@ -129,25 +144,11 @@ class Sinks:
                 "--web: the rerun executable is missing from the rerun-sdk install; not serving"
             )
             return None
-        web_port, grpc_port = opts.web_port or free_port(), opts.grpc_port or free_port()
-        cmd = [
-            exe,
-            "--serve-web",
-            "--bind",
-            LOOPBACK,
-            "--port",
-            str(grpc_port),
-            "--web-viewer-port",
-            str(web_port),
-        ]
-        env = {**os.environ, "RUST_LOG": "warn"}
-        self._server = subprocess.Popen(
-            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env, preexec_fn=die_with_parent
-        )
+        self._server, web_port, grpc_port = start_web_server(exe, opts.web_port, opts.grpc_port)
         if not (
             wait_listening(grpc_port, self._server, 15.0) and wait_listening(web_port, self._server, 5.0)
         ):
-            self.notes.append(f"--web: the web viewer server did not start ({' '.join(cmd)}); not serving")
+            self.notes.append(f"--web: the web viewer server did not start ({exe} --serve-web); not serving")
             self._stop_server()
             return None
         self.url = web_url(web_port, grpc_port)

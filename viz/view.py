@@ -10,7 +10,6 @@ in 0.41 it keeps a core busy following the file for growth.)
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import subprocess
 import sys
@@ -26,10 +25,9 @@ from viz.blueprint import default_blueprint
 from viz.scene import FOCUS_MARGIN
 from viz.sinks import (
     LOOPBACK,
-    die_with_parent,
-    free_port,
     has_display,
     rerun_executable,
+    start_web_server,
     wait_listening,
     web_url,
 )
@@ -92,26 +90,12 @@ def view(path: str | Path, web: bool = False, web_port: int = 0) -> int:
 
 
 def _serve(path: Path, exe: str, web_port: int) -> int:
-    web_port, grpc_port = web_port or free_port(), free_port()
-    cmd = [
-        exe,
-        "--serve-web",
-        "--bind",
-        LOOPBACK,
-        "--port",
-        str(grpc_port),
-        "--web-viewer-port",
-        str(web_port),
-    ]
-    env = {**os.environ, "RUST_LOG": "warn"}
-    server = subprocess.Popen(
-        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env, preexec_fn=die_with_parent
-    )
+    server, web_port, grpc_port = start_web_server(exe, web_port)
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         if not (wait_listening(grpc_port, server, 15.0) and wait_listening(web_port, server, 5.0)):
-            print(f"rasteirinho: the web viewer did not start ({' '.join(cmd)})", file=sys.stderr)
+            print(f"rasteirinho: the web viewer did not start ({exe} --serve-web)", file=sys.stderr)
             return 1
         reader = RrdReader(str(path))
         store = reader.recordings()[0]
