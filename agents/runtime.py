@@ -11,6 +11,12 @@ Everything heard is decoded strictly and checked for plausibility (``agents.guar
 callbacks; refusals are counted by reason and reported in every ``Command`` and in telemetry.
 After a stall (SIGSTOP, then SIGCONT) the queued Senses are all valid and in order, and only the
 newest is acted on.
+
+Realtime mode (the world's config reply says so, with the UDP endpoint to use): the agent opens
+a second Zenoh session over UDP for its peer messages, published best effort with congestion
+control DROP, and acts on every Sense as it comes, with whatever peer messages have arrived by
+then: it waits for no watermark. Messages the UDP transport loses show as sequence gaps, counted
+per sender in the ``transport`` entry of each Command, beside the links Zenoh reports in use.
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ class Inbox:
         self._pending: dict[str, dict[int, tuple[str, PeerMessage]]] = {p: {} for p in peers}
         self._upto = dict.fromkeys(peers, -1)  # highest seq with every seq below it heard or given up
         self._seen = dict.fromkeys(peers, -1)  # highest seq accepted
+        self._given_up = dict.fromkeys(peers, 0)  # seqs below a drain's watermark never heard
         self._started = False  # a first Sense has set where the peers' sequences stand
         self.rejections = Rejections()
 
@@ -150,12 +157,26 @@ class Inbox:
             for sender in sorted(self._pending):
                 wm = watermarks.get(sender, -1)
                 buf = self._pending[sender]
-                for seq in sorted(s for s in buf if s <= wm):
+                taken = sorted(s for s in buf if s <= wm)
+                for seq in taken:
                     topic, msg = buf.pop(seq)
                     out.append((sender, topic, msg))
+                if self._started and wm > self._upto[sender]:
+                    beyond = sum(1 for seq in taken if seq > self._upto[sender])
+                    self._given_up[sender] += wm - self._upto[sender] - beyond
                 self._upto[sender] = max(self._upto[sender], wm)
                 self._advance(sender)
         return out
+
+    def heard(self) -> dict[str, int]:
+        """The highest sequence accepted from each peer (realtime: drain up to here)."""
+        with self._cond:
+            return dict(self._seen)
+
+    def gaps(self) -> dict[str, int]:
+        """Per peer, the sequence numbers given up on: never heard, yet a later one was."""
+        with self._cond:
+            return dict(self._given_up)
 
 
 class AgentRuntime:
@@ -173,6 +194,9 @@ class AgentRuntime:
         self._inbox: Inbox | None = None
         self.watermark_timeouts = 0
         self.skipped_ticks = 0
+        self.net_endpoint: str | None = None  # realtime: the world's UDP endpoint for peer traffic
+        self.net_links: list[dict[str, str]] = []  # realtime: the peer-traffic links Zenoh reports
+        self._net_session: zenoh.Session | None = None
 
     def _on_sense(self, sample: zenoh.Sample, guard: Guard) -> None:
         try:
@@ -213,6 +237,9 @@ class AgentRuntime:
                 if reply.ok is None:
                     continue
                 cfg = messages.decode(reply.ok.payload.to_bytes(), messages.Config)
+                transport = cfg.agent.get("transport") or {}
+                if transport.get("mode") == "realtime":
+                    self.net_endpoint = str(transport["net"])
                 return from_config(cfg.agent, cfg.map)
             time.sleep(0.1)
         raise ConfigUnavailableError(f"no configuration for agent {self.opts.id!r} of run {self.opts.run!r}")
@@ -238,18 +265,51 @@ class AgentRuntime:
             inbox = Inbox(opts.id, config.peers, guard)
             self._inbox = inbox
             z.declare_subscriber(keys.sense(opts.id), lambda s: self._on_sense(s, guard))
-            z.declare_subscriber(keys.all_net, inbox.on_sample)
             z.declare_subscriber(keys.state, self._on_state)
             block = zenoh.CongestionControl.BLOCK
             cmd_pub = z.declare_publisher(keys.cmd(opts.id), congestion_control=block)
-            net_pub = {t: z.declare_publisher(keys.net(t, opts.id), congestion_control=block) for t in TOPICS}
+            net_pub = self._peer_traffic(z, inbox)
             tele_pub = z.declare_publisher(keys.telemetry(opts.id))
             token = z.liveliness().declare_token(keys.alive("agent", opts.id))
             status = self._loop(config, inbox, cmd_pub, net_pub, tele_pub)
             token.undeclare()
             return status
         finally:
+            if self._net_session is not None:
+                self._net_session.close()
             z.close()
+
+    def _peer_traffic(self, z: zenoh.Session, inbox: Inbox) -> dict[str, zenoh.Publisher]:
+        """Subscribe to the peers' messages and declare this agent's publishers: over ``z``,
+        reliable, in lockstep; over a UDP session of their own, best effort, in realtime."""
+        keys = self.keys
+        if self.net_endpoint is None:
+            z.declare_subscriber(keys.all_net, inbox.on_sample)
+            block = zenoh.CongestionControl.BLOCK
+            return {
+                t: z.declare_publisher(keys.net(t, self.opts.id), congestion_control=block) for t in TOPICS
+            }
+        try:
+            net = session.open_client_session(
+                self.net_endpoint, self.opts.zenoh_config, self.opts.access, timeout=self.opts.config_timeout
+            )
+        except zenoh.ZError as e:
+            why = str(e).split(" at /", 1)[0]
+            raise WorldUnreachableError(f"cannot reach the world at {self.net_endpoint}: {why}") from None
+        self._net_session = net
+        self.net_links = [
+            {"dst": str(link.get("dst")), "reliability": str(link.get("reliability"))}
+            for link in session.links(net)
+        ]
+        net.declare_subscriber(keys.all_net, inbox.on_sample)
+        return {
+            t: net.declare_publisher(
+                keys.net(t, self.opts.id),
+                congestion_control=zenoh.CongestionControl.DROP,
+                reliability=zenoh.Reliability.BEST_EFFORT,
+            )
+            for t in TOPICS
+        }
 
     def _loop(
         self,
@@ -277,15 +337,20 @@ class AgentRuntime:
                 if self._world_gone.is_set():
                     return 1
                 continue
-            while not self._sense.empty():  # behind (stopped, then continued): act on the newest
-                sense = self._sense.get_nowait()
+            realtime = self.net_endpoint is not None
+            while not realtime and not self._sense.empty():  # behind (stopped, then continued):
+                sense = self._sense.get_nowait()  # act on the newest
                 self.skipped_ticks += 1
             if first:
                 inbox.start(sense.watermarks)
                 first = False
-            if not inbox.wait(sense.watermarks, self.opts.watermark_timeout):
-                self.watermark_timeouts += 1
-            for sender, topic, msg in inbox.drain(sense.watermarks):
+            if realtime:  # whatever has arrived: nobody waits
+                upto = inbox.heard()
+            else:
+                upto = sense.watermarks
+                if not inbox.wait(upto, self.opts.watermark_timeout):
+                    self.watermark_timeouts += 1
+            for sender, topic, msg in inbox.drain(upto):
                 fate = links[(sender, topic)].fate(msg.seq, sense.ranges.get(sender, 0.0))
                 self.ledger.record(sender, topic, msg.seq, fate)
                 received += 1
@@ -309,6 +374,7 @@ class AgentRuntime:
                 dropped=dropped,
                 links=compact(self.ledger),
                 rejected=self.rejected,
+                transport={"links": self.net_links, "lost": inbox.gaps()} if realtime else None,
             )
             cmd_pub.put(messages.encode(cmd))
             data = pipeline.telemetry(out, state)

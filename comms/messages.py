@@ -73,6 +73,9 @@ class Command:
     dropped: int  # of those, dropped by the loss model
     links: dict[str, tuple[int, ...]]  # "<sender>/<topic>" -> ledger counts (comms.loss.compact)
     rejected: dict[str, int] = dataclasses.field(default_factory=dict)  # refusals by reason (agents.guard)
+    # realtime mode: the peer links as Zenoh reports them and the messages lost on the way
+    # (``{"links": [{"dst", "reliability"}], "lost": {sender: n}}``); None in lockstep
+    transport: Json = None
 
 
 @dataclass(frozen=True, slots=True)

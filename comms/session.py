@@ -39,11 +39,22 @@ LOOPBACK = "127.0.0.1"
 VIEWER_USER = "viewer"
 
 
-def free_port(host: str = LOOPBACK) -> int:
-    """A TCP port that was free a moment ago (the OS picks it)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+def free_port(host: str = LOOPBACK, udp: bool = False) -> int:
+    """A TCP port that was free a moment ago (the OS picks it); with ``udp``, free for UDP too
+    (a realtime run's world listens on both, on one port number)."""
+    for _ in range(64):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind((host, 0))
+            port = int(s.getsockname()[1])
+        if not udp:
+            return port
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as u:
+            try:
+                u.bind((host, port))
+            except OSError:
+                continue
+            return port
+    raise OSError(f"no port free for both TCP and UDP on {host}")
 
 
 def endpoint(host: str, port: int, proto: str = "tcp") -> str:
@@ -98,12 +109,35 @@ def overlay(conf: zenoh.Config, tree: Mapping[str, Any], path: str = "") -> None
 
 
 def open_world_session(
-    listen: str, multicast: bool = False, config_file: str | None = None, access: str | None = None
+    listen: str | Sequence[str],
+    multicast: bool = False,
+    config_file: str | None = None,
+    access: str | None = None,
 ) -> zenoh.Session:
+    """The world's peer session, listening on one endpoint or several (realtime: TCP and UDP)."""
+    endpoints = [listen] if isinstance(listen, str) else list(listen)
     conf = make_config(
-        mode="peer", listen=[listen], multicast=multicast, config_file=config_file, access=access
+        mode="peer", listen=endpoints, multicast=multicast, config_file=config_file, access=access
     )
     return zenoh.open(conf)
+
+
+def as_udp(endpoint: str) -> str:
+    """``tcp/host:port`` -> ``udp/host:port``: where a realtime world takes best-effort traffic."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto not in ("tcp", "udp"):
+        raise ValueError(f"{endpoint!r}: a realtime run needs a tcp/HOST:PORT endpoint")
+    return f"udp/{rest}"
+
+
+def links(z: zenoh.Session) -> list[dict[str, Any]]:
+    """This session's transport links as Zenoh's admin space reports them (``src``, ``dst``,
+    ``reliability``: "Reliable" over TCP, "BestEffort" over UDP): what is really in use."""
+    out = []
+    for reply in z.get(f"@/{z.info.zid()}/session/transport/unicast/*/link/*", timeout=2.0):
+        if reply.ok is not None:
+            out.append(json.loads(reply.ok.payload.to_string()))
+    return out
 
 
 def open_client_session(

@@ -7,6 +7,7 @@ key, flag); 1 an internal failure; 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 import time
@@ -18,9 +19,9 @@ BAD_INPUT = 2
 INTERRUPTED = 130
 
 
-def _speed(text: str) -> float | None:
+def _speed(text: str) -> float:
     if text == "max":
-        return None
+        return math.inf
     try:
         value = float(text)
     except ValueError:
@@ -38,8 +39,28 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
         "--set", action="append", default=[], metavar="KEY=VALUE", help="override any key by dotted path"
     )
     p.add_argument(
-        "--speed", type=_speed, default=None, help="'max' (default) or sim seconds per wall second"
+        "--speed",
+        type=_speed,
+        default=None,
+        help="'max' (default) or sim seconds per wall second (realtime: default 1)",
     )
+    p.add_argument(
+        "--mode",
+        choices=("lockstep", "realtime"),
+        default="lockstep",
+        help="lockstep (default, reproducible) or realtime: free-running on the wall clock, "
+        "peer messages best effort over UDP",
+    )
+
+
+def _pace(args: argparse.Namespace) -> float | None:
+    """The speed factor to pass on (None: as fast as the lockstep allows); ValueError for max in
+    realtime mode, which runs on the wall clock."""
+    if args.mode == "realtime":
+        if args.speed == math.inf:
+            raise ValueError("--mode realtime runs on the wall clock: give --speed a factor (default 1)")
+        return 1.0 if args.speed is None else args.speed
+    return None if args.speed in (None, math.inf) else args.speed
 
 
 def _network_args(p: argparse.ArgumentParser) -> None:
@@ -146,9 +167,10 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     try:
         scenario = load(args)
-    except ScenarioError as e:
+        speed = _pace(args)
+    except (ScenarioError, ValueError) as e:
         return _fail(str(e))
-    req = launcher.RunRequest(source=args.scenario, overrides=_overrides(args), speed=args.speed)
+    req = launcher.RunRequest(source=args.scenario, overrides=_overrides(args), speed=speed)
     out = args.out or Path("out") / f"{scenario.name}-{req.run_id}"
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -176,7 +198,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     req = launcher.RunRequest(
         source=args.scenario,
         overrides=req.overrides,
-        speed=args.speed,
+        speed=speed,
+        mode=args.mode,
         run_id=req.run_id,
         out=out,
         viz_args=tuple(viz),
@@ -229,13 +252,15 @@ def cmd_world(args: argparse.Namespace) -> int:
 
     try:
         scenario = load_scenario(args.scenario, _overrides(args)) if args.no_validate else load(args)
-    except ScenarioError as e:
+        speed = _pace(args)
+    except (ScenarioError, ValueError) as e:
         return _fail(str(e))
     listen = args.listen or session.endpoint(session.LOOPBACK, 7447)
     opts = WorldOptions(
         run=args.run,
         listen=listen,
-        speed=args.speed,
+        speed=speed,
+        mode=args.mode,
         result=args.result,
         zenoh_config=args.zenoh_config,
         observers=args.observers,

@@ -46,6 +46,7 @@ class RunRequest:
     overrides: tuple[str, ...] = ()
     out: Path = Path("out")
     speed: float | None = None  # None = as fast as possible
+    mode: str = "lockstep"  # or "realtime" (world.runtime): free-running, peer traffic over UDP
     run_id: str = field(default_factory=lambda: "r" + secrets.token_hex(4))
     host: str = session.LOOPBACK
     extra_world_args: tuple[str, ...] = ()
@@ -71,7 +72,7 @@ class Launch:
 
     def __init__(self, req: RunRequest, scenario: Scenario) -> None:
         self.req, self.scenario = req, scenario
-        self.port = session.free_port(req.host)
+        self.port = session.free_port(req.host, udp=req.mode == "realtime")
         self.endpoint = session.endpoint(req.host, self.port)
         self.out = req.out
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
@@ -127,6 +128,8 @@ class Launch:
             world_args += ["--set", o]
         if r.speed is not None:
             world_args += ["--speed", str(r.speed)]
+        if r.mode != "lockstep":
+            world_args += ["--mode", r.mode]
         world_args += list(r.extra_world_args)
         if r.viz_args:
             world_args += ["--observers", "1"]

@@ -9,6 +9,7 @@ import math
 import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from comms.loss import expand
 
@@ -33,6 +34,7 @@ class AgentTrack:
     heading_sq: float = 0.0  # sum of squared heading errors [rad^2]
     net: dict[str, int] = field(default_factory=lambda: {"sent": 0, "received": 0, "dropped": 0})
     links: dict[str, tuple[int, ...]] = field(default_factory=dict)  # ledger counts per sender/topic
+    transport: dict[str, Any] | None = None  # realtime: the peer links in use, messages lost on the way
     crashed_at: int | None = None
     rejected: dict[str, int] = field(default_factory=dict)  # messages the agent refused, by reason
     last: tuple[float, float, float] | None = None
@@ -120,7 +122,7 @@ class Metrics:
                 "oscillation": tr.turn_reversals / tr.path_length if tr.path_length > 0 else 0.0,
                 "loc_rmse": math.sqrt(tr.loc_sq / tr.loc_n) if tr.loc_n else None,
                 "heading_rmse_deg": math.degrees(math.sqrt(tr.heading_sq / tr.loc_n)) if tr.loc_n else None,
-                "net": {**tr.net, "links": expand(tr.links)},
+                "net": {**tr.net, "links": expand(tr.links), "transport": tr.transport},
                 "crashed_at": tr.crashed_at,
                 "rejected": dict(tr.rejected),
                 "final_pose": list(tr.last) if tr.last else None,

@@ -12,6 +12,14 @@ and it is not waited for again until it answers in time; a crashed agent that co
 its config with a ``resume`` entry (tick, true pose, last sequence) and rejoins. Every such event
 is listed in ``result.json`` ``events`` with the tick and the wall-clock time it was observed.
 Commands that decode but are implausible (``world.guard``) are refused and counted by reason.
+
+Realtime mode (``mode = "realtime"``, DESIGN.md "Time"): nobody waits for anybody. The world
+ticks on the wall clock (``dt / speed`` per tick), publishes the Senses, takes the newest command
+each agent has sent by the end of the period (any tick since its last one; one for an earlier
+tick is counted late) and steps the physics. It listens on UDP as well as TCP on the same port,
+and the config reply tells agents to carry their peer messages over UDP, best effort. A robot
+whose newest command is older than ``hold_limit`` is stopped (the motor watchdog). Runs are
+not reproducible in this mode: what arrives in time depends on the machine.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from world.scenario import Scenario, agent_config, scenario_to_dict
 from world.sim import CommandIn, Sim
 
 STOP = CommandIn(0.0, 0.0, (), False)
+MODES = ("lockstep", "realtime")
 MAX_QUEUED = 4096  # plausible commands buffered between ticks; past this (a flood) dropped, counted
 
 
@@ -54,6 +63,18 @@ class WorldOptions:
     zenoh_config: str | None = None
     access: str | None = None  # JSON overlay with the user dictionary and ACL (``run --secure``)
     observers: int = 0  # viewer bridges to wait for (alive/viewer/*) before the first tick
+    mode: str = "lockstep"  # or "realtime": free-running on the wall clock, peer traffic over UDP
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        if self.mode == "realtime" and self.speed is None:
+            raise ValueError("realtime mode runs on the wall clock: give a speed factor, not max")
+
+    @property
+    def endpoints(self) -> list[str]:
+        """Where the world listens: ``listen``, plus its UDP twin in realtime mode."""
+        return [self.listen, session.as_udp(self.listen)] if self.mode == "realtime" else [self.listen]
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -84,6 +105,7 @@ class WorldRuntime:
         self._viewers_joined = threading.Event()
         self.rejected: dict[str, int] = {}
         self.late_commands = 0
+        self.overruns = 0  # realtime: ticks whose own work outlasted the period
         self.events: list[dict[str, Any]] = []  # crashes, rejoins, stalls, in order
         self._stalled: dict[str, int] = {}  # agent -> tick its commands stopped arriving in time
         self._catching_up: set[str] = set()  # stalled agents heard from again (a stale command)
@@ -158,6 +180,8 @@ class WorldRuntime:
         if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
             tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
             cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self._seqs.get(aid, -1)}
+        if self.opts.mode == "realtime":
+            cfg["transport"] = {"mode": "realtime", "net": session.as_udp(self.opts.listen)}
         reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
         query.reply(self.keys.config(aid), messages.encode(reply))
 
@@ -177,7 +201,7 @@ class WorldRuntime:
 
     def run(self, on_tick: Callable[[int, float], None] | None = None) -> dict[str, Any]:
         opts, keys = self.opts, self.keys
-        z = session.open_world_session(opts.listen, opts.multicast, opts.zenoh_config, opts.access)
+        z = session.open_world_session(opts.endpoints, opts.multicast, opts.zenoh_config, opts.access)
         wall0 = time.monotonic()
         completed = False
         try:
@@ -200,7 +224,8 @@ class WorldRuntime:
                 raise RuntimeError(f"the viewer bridge did not join within {opts.join_timeout:.0f} s")
             wall0 = time.monotonic()
             if not self._stop.is_set():
-                self._loop(sense_pub, truth_pub, on_tick)
+                loop = self._loop_realtime if opts.mode == "realtime" else self._loop
+                loop(sense_pub, truth_pub, on_tick)
             completed = not self._stop.is_set()
             state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
             if completed:  # stopped: the launcher is stopping everyone; write the result now
@@ -252,22 +277,125 @@ class WorldRuntime:
             self.timing["wait"] += t2 - t1
             self.timing["physics"] += t3 - t2
             self._tick_wall.append(t3 - t0)
-            truth = messages.Truth(
-                tick=sim.tick,
-                t=sim.t,
-                poses=sim.poses,
-                movers=sim.physics.mover_positions(),
-                collisions=tuple(collisions),
-            )
-            truth_pub.put(messages.encode(truth))
-            if on_tick is not None:
-                on_tick(sim.tick, sim.t)
-            if all(last[a].done or a in self._crashed for a in self.ids):
+            self._publish_truth(truth_pub, collisions, on_tick)
+            if self._finished(last):
                 break
             if self.opts.speed is not None:
                 lag = pace0 + sim.t / self.opts.speed - time.monotonic()
                 if lag > 0:
                     time.sleep(lag)
+
+    def _publish_truth(self, truth_pub: zenoh.Publisher, collisions: Any, on_tick: Any) -> None:
+        sim = self.sim
+        truth = messages.Truth(
+            tick=sim.tick,
+            t=sim.t,
+            poses=sim.poses,
+            movers=sim.physics.mover_positions(),
+            collisions=tuple(collisions),
+        )
+        truth_pub.put(messages.encode(truth))
+        if on_tick is not None:
+            on_tick(sim.tick, sim.t)
+
+    def _finished(self, last: dict[str, CommandIn]) -> bool:
+        return all(last[a].done or a in self._crashed for a in self.ids)
+
+    def _loop_realtime(
+        self, sense_pub: dict[str, zenoh.Publisher], truth_pub: zenoh.Publisher, on_tick: Any
+    ) -> None:
+        """Free-running: one tick per ``dt / speed`` of wall time, whatever has arrived by then."""
+        sim, dt = self.sim, self.sim.dt
+        assert self.opts.speed is not None
+        period = dt / self.opts.speed  # [s] wall
+        n_ticks = round(self.scenario.duration / dt)
+        seqs = self._seqs
+        last = {a: STOP for a in self.ids}
+        clock = time.perf_counter
+        deadline = time.monotonic()
+        while sim.tick < n_ticks and not self._stop.is_set():
+            k = sim.tick
+            t0 = clock()
+            live = self._live()
+            for a in self.ids:
+                if a in live:
+                    wm = {p: seqs[p] for p in self.ids if p != a}
+                    sense_pub[a].put(messages.encode(sim.sense(a, wm)))
+            t1 = clock()
+            deadline += period
+            if deadline < time.monotonic():  # behind: count it and start afresh, no burst of ticks
+                self.overruns += 1
+                deadline = time.monotonic() + period
+            got = self._collect_until(k, deadline, seqs, last)
+            self._account_realtime(k, got, last)
+            t2 = clock()
+            collisions = sim.step(last)
+            t3 = clock()
+            self.timing["sense"] += t1 - t0
+            self.timing["wait"] += t2 - t1
+            self.timing["physics"] += t3 - t2
+            self._tick_wall.append(t3 - t0 - (t2 - t1))  # the world's own work, not the waiting
+            self._publish_truth(truth_pub, collisions, on_tick)
+            if self._finished(last):
+                break
+
+    def _collect_until(
+        self, k: int, deadline: float, seqs: dict[str, int], last: dict[str, CommandIn]
+    ) -> set[str]:
+        """Realtime: take every command that arrives before ``deadline`` (monotonic [s]); the
+        newest per agent (by tick, then sequence) wins. Returns who was heard this period."""
+        got: set[str] = set()
+        while not self._stop.is_set():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            try:
+                aid, cmd = self._cmds.get(timeout=min(remaining, 0.05))
+            except queue.Empty:
+                continue
+            if cmd.tick > k:
+                self._count("future-tick")
+                continue
+            if cmd.tick <= self._cmd_tick[aid]:
+                self._count("stale-tick")
+                continue
+            if cmd.tick < k:
+                self.late_commands += 1  # answered a Sense of an earlier period: still the newest
+            self._accept(aid, cmd, cmd.tick, seqs, last)
+            got.add(aid)
+        return got
+
+    def _account_realtime(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
+        """Crashes and rejoins as in lockstep; a robot whose newest command is older than
+        ``hold_limit`` is stopped (the motor watchdog) until a fresh one arrives."""
+        live = self._live()
+        hold_ticks = max(1, round(self.opts.hold_limit / self.sim.dt))
+        for a in self.ids:
+            track = self.sim.metrics.tracks[a]
+            if a not in live:
+                if a not in self._crashed:
+                    self._crashed.add(a)
+                    self._stalled.pop(a, None)
+                    track.crashed_at = track.crashed_at if track.crashed_at is not None else k
+                    with self._alive_lock:
+                        lost = self._lost_at.get(a)
+                    self._event(k, a, "crashed", lost)
+                last[a] = STOP
+                continue
+            if a in self._crashed:
+                if a not in got:
+                    last[a] = STOP  # back on Zenoh but not driving yet
+                    continue
+                self._crashed.discard(a)
+                self._event(k, a, "rejoined")
+            if a in got and a in self._stalled:
+                self._event(k, a, "resumed")
+                del self._stalled[a]
+            elif a not in got and k - self._cmd_tick[a] >= hold_ticks:
+                if a not in self._stalled:
+                    self._stalled[a] = k
+                    self._event(k, a, "stalled")
+                last[a] = STOP
 
     def _account(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
         """Crashes (liveliness lost), rejoins, stalls (late commands) and the motor watchdog."""
@@ -357,10 +485,17 @@ class WorldRuntime:
         if aid in got:  # one command per agent per tick: the first plausible one is the agent's
             self._count("duplicate")
             return
+        if self._accept(aid, cmd, k, seqs, last):
+            got.add(aid)
+
+    def _accept(
+        self, aid: str, cmd: messages.Command, k: int, seqs: dict[str, int], last: dict[str, CommandIn]
+    ) -> bool:
+        """Apply one command for tick ``k`` if its sequence is plausible (counted if not)."""
         reason = self.guard.check_seq(cmd.seq, seqs[aid], k - self._cmd_tick[aid])
         if reason is not None:
             self._count(reason)
-            return
+            return False
         seqs[aid] = max(seqs[aid], cmd.seq)
         self._cmd_tick[aid] = k
         self.commands[aid] += 1
@@ -369,7 +504,9 @@ class WorldRuntime:
         track.net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
         track.links = cmd.links
         track.rejected = dict(cmd.rejected)
-        got.add(aid)
+        if isinstance(cmd.transport, dict):
+            track.transport = cmd.transport
+        return True
 
     def stop(self) -> None:
         self._stop.set()
@@ -398,7 +535,9 @@ class WorldRuntime:
             "wall_time": wall_time,
             "ticks_per_s": self.sim.tick / wall_time if wall_time > 0 else None,
             "collisions": m.collisions,
+            "mode": self.opts.mode,
             "late_commands": self.late_commands,
+            "overruns": self.overruns,
             "timing": {k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
             "tick_ms": self._tick_percentiles(),
             "rejected": self._rejected(),
