@@ -365,22 +365,26 @@ class WorldRuntime:
             got.add(aid)
         return got
 
+    def _crash(self, k: int, a: str, last: dict[str, CommandIn]) -> None:
+        """``a`` has no liveliness token: mark it crashed (once) and stop its robot."""
+        if a not in self._crashed:
+            self._crashed.add(a)
+            self._stalled.pop(a, None)
+            track = self.sim.metrics.tracks[a]
+            track.crashed_at = track.crashed_at if track.crashed_at is not None else k
+            with self._alive_lock:
+                lost = self._lost_at.get(a)
+            self._event(k, a, "crashed", lost)
+        last[a] = STOP
+
     def _account_realtime(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
         """Crashes and rejoins as in lockstep; a robot whose newest command is older than
         ``hold_limit`` is stopped (the motor watchdog) until a fresh one arrives."""
         live = self._live()
         hold_ticks = max(1, round(self.opts.hold_limit / self.sim.dt))
         for a in self.ids:
-            track = self.sim.metrics.tracks[a]
             if a not in live:
-                if a not in self._crashed:
-                    self._crashed.add(a)
-                    self._stalled.pop(a, None)
-                    track.crashed_at = track.crashed_at if track.crashed_at is not None else k
-                    with self._alive_lock:
-                        lost = self._lost_at.get(a)
-                    self._event(k, a, "crashed", lost)
-                last[a] = STOP
+                self._crash(k, a, last)
                 continue
             if a in self._crashed:
                 if a not in got:
@@ -402,16 +406,8 @@ class WorldRuntime:
         live = self._live()
         hold_ticks = round(self.opts.hold_limit / self.sim.dt)
         for a in self.ids:
-            track = self.sim.metrics.tracks[a]
             if a not in live:
-                if a not in self._crashed:
-                    self._crashed.add(a)
-                    self._stalled.pop(a, None)
-                    track.crashed_at = track.crashed_at if track.crashed_at is not None else k
-                    with self._alive_lock:
-                        lost = self._lost_at.get(a)
-                    self._event(k, a, "crashed", lost)
-                last[a] = STOP
+                self._crash(k, a, last)
                 continue
             if a in self._crashed:
                 if a not in got:
