@@ -13,7 +13,6 @@ random instants, start-up included).
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import json
 import os
 import secrets
@@ -29,15 +28,10 @@ from pathlib import Path
 from typing import Any
 
 from comms import session
+from comms.osutil import die_with_parent
 from world.scenario import Scenario
 
-PR_SET_PDEATHSIG = 1
 GRACE = 2.0  # [s] between SIGTERM and SIGKILL when stopping children
-
-
-def _die_with_parent() -> None:  # runs in the child between fork and exec
-    with contextlib.suppress(OSError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 @dataclass(frozen=True)
@@ -91,7 +85,7 @@ class Launch:
                 stderr=log,
                 stdin=subprocess.DEVNULL,
                 start_new_session=True,
-                preexec_fn=_die_with_parent,
+                preexec_fn=die_with_parent(),
             )
             log.close()
             self.procs[name] = p

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from comms.osutil import fsync_path, write_atomic
 from experiments.stats import Estimate, mean_ci
 from world.scenario import Scenario, ScenarioError
 
@@ -284,7 +285,7 @@ class RunsFile:
         self._file = open(self.path, "a", newline="", encoding="utf-8")  # noqa: SIM115 - closed in close()
         if self._file.tell() == 0:
             self._write(self.header)
-            _fsync_dir(self.path.parent)
+            fsync_path(self.path.parent)
 
     def append(self, values: Mapping[str, Any]) -> None:
         self._write([_cell(values.get(c)) for c in self.header])
@@ -302,24 +303,6 @@ class RunsFile:
         if self._file is not None:
             self._file.close()
             self._file = None
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """A crash leaves the old file or the new one, never half of one."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 # ---------------------------------------------------------------------------------------- summary

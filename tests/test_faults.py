@@ -260,7 +260,7 @@ def test_world_killed_at_random_instants_leaves_no_partial_result(tmp_path: Path
 WRITER = """
 import json, sys
 from pathlib import Path
-from world.runtime import write_atomic
+from comms.osutil import write_atomic
 path = Path(sys.argv[1])
 print("ready", flush=True)
 i = 0

@@ -1,9 +1,9 @@
 """Where a recording goes: a file, the web viewer, the native viewer, set up before the first log.
 
 - ``--save FILE.rrd``: a ``FileSink`` on ``.FILE.rrd.<pid>.partial`` beside the target, set up
-  before anything is logged; on close it is flushed, finalized (footer written) and renamed onto
-  ``FILE.rrd``, so ``FILE.rrd`` is always a complete recording or absent. A bridge killed by
-  SIGKILL leaves only the ``.partial`` file behind (SIGTERM and SIGINT still finalize it).
+  before anything is logged; on close it is flushed, finalized (footer written), fsynced and
+  renamed onto ``FILE.rrd``, so ``FILE.rrd`` is always a complete recording or absent. A bridge
+  killed by SIGKILL leaves only the ``.partial`` file behind (SIGTERM and SIGINT still finalize it).
 - ``--web``: the Rerun CLI bundled in the wheel (``rerun --serve-web``) serves the web viewer and a
   gRPC proxy, both bound to 127.0.0.1 (the SDK's own ``serve_web_viewer`` always binds 0.0.0.0 in
   0.41); the recording streams to it over a ``GrpcSink``, and the proxy buffers it for browsers
@@ -14,11 +14,8 @@
 
 from __future__ import annotations
 
-import contextlib
-import ctypes
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -30,9 +27,10 @@ from pathlib import Path
 import rerun as rr
 import rerun_bindings
 
-LOOPBACK = "127.0.0.1"
+from comms.osutil import die_with_parent, fsync_path
+from comms.session import LOOPBACK, free_port
+
 FLUSH_TIMEOUT = 5.0  # [s] longest wait for a sink to take the last data at close
-PR_SET_PDEATHSIG = 1
 
 
 @dataclass(frozen=True)
@@ -42,12 +40,6 @@ class SinkOptions:
     viewer: bool = False
     web_port: int = 0  # 0: a free port
     grpc_port: int = 0  # 0: a free port
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOOPBACK, 0))
-        return int(s.getsockname()[1])
 
 
 def has_display() -> bool:
@@ -76,7 +68,7 @@ def start_web_server(
     cmd += ["--web-viewer-port", str(web_port)]
     env = {**os.environ, "RUST_LOG": "warn"}
     server = subprocess.Popen(
-        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env, preexec_fn=die_with_parent
+        cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, env=env, preexec_fn=die_with_parent()
     )
     return server, web_port, grpc_port
 
@@ -84,11 +76,6 @@ def start_web_server(
 def web_url(web_port: int, grpc_port: int) -> str:
     proxy = f"rerun+http://{LOOPBACK}:{grpc_port}/proxy"
     return f"http://{LOOPBACK}:{web_port}/?url={urllib.parse.quote(proxy, safe='')}"
-
-
-def die_with_parent() -> None:  # runs in the child between fork and exec
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 def wait_listening(port: int, proc: subprocess.Popen[bytes], timeout: float) -> bool:
@@ -186,7 +173,9 @@ class Sinks:
         if not keep:
             partial.unlink(missing_ok=True)
             return None
+        fsync_path(partial)  # on disk before the rename, or a machine crash could leave FILE.rrd empty
         os.replace(partial, self._file)
+        fsync_path(self._file.parent)  # and the rename itself
         return self._file
 
     def discard_file(self) -> None:

@@ -25,7 +25,6 @@ not reproducible in this mode: what arrives in time depends on the machine.
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import threading
@@ -41,6 +40,7 @@ import zenoh
 
 from comms import messages, session
 from comms.keys import Keys
+from comms.osutil import write_atomic
 from world.guard import CommandGuard, limits
 from world.scenario import Scenario, agent_config, scenario_to_dict
 from world.sim import CommandIn, Sim
@@ -75,17 +75,6 @@ class WorldOptions:
     def endpoints(self) -> list[str]:
         """Where the world listens: ``listen``, plus its UDP twin in realtime mode."""
         return [self.listen, session.as_udp(self.listen)] if self.mode == "realtime" else [self.listen]
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` so that a crash leaves either the old file or the new one, never half."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 class WorldRuntime:
