@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 import time
@@ -170,6 +171,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         speed = _pace(args)
     except (ScenarioError, ValueError) as e:
         return _fail(str(e))
+    if args.save is not None and not os.access(args.save.resolve().parent, os.W_OK):
+        return _fail(f"{args.save}: cannot write a recording there; pass --save FILE.rrd in a writable one")
     req = launcher.RunRequest(source=args.scenario, overrides=_overrides(args), speed=speed)
     out = args.out or Path("out") / f"{scenario.name}-{req.run_id}"
     try:

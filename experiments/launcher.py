@@ -73,6 +73,8 @@ class Launch:
         self._stopping = threading.Event()
         self._procs_lock = threading.Lock()  # spawning vs stopping: nothing starts after a stop
         self.credentials: session.Credentials | None = None
+        self._ticking = threading.Event()  # the world has reported a first tick
+        self.bridge_failure: str | None = None  # the viewer bridge died before the first tick
 
     def _spawn(self, name: str, args: list[str], stdout: int | None = None) -> subprocess.Popen[bytes] | None:
         with self._procs_lock:
@@ -133,12 +135,24 @@ class Launch:
             else:
                 bridge += common
             viz = self._spawn("viz", [*bridge, *r.viz_args], stdout=subprocess.PIPE)
-            threading.Thread(target=_relay, args=(viz, self.out / "viz.out"), daemon=True).start()
+            threading.Thread(target=self._relay_bridge, args=(viz,), daemon=True).start()
         world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
         for a in ids:
             agent = ["agent", "--run", r.run_id, "--id", a, "--connect", self.endpoint]
             self._spawn(f"agent-{a}", cli_command(*agent, *common, *access.get(a, [])))
         return world
+
+    def _relay_bridge(self, viz: subprocess.Popen[bytes]) -> None:
+        """Relay the bridge's output; if it dies before the first tick, the world (waiting for
+        it to join) would wait ``join_timeout`` in vain: stop the run and say why."""
+        _relay(viz, self.out / "viz.out")
+        status = viz.wait()
+        if not self._ticking.is_set() and not self._stopping.is_set():
+            tail = _tail(self.out / "viz.log")
+            self.bridge_failure = f"the viewer bridge {_describe(status)} before the run started" + (
+                f": {tail}" if tail else f"; see {self.out / 'viz.log'}"
+            )
+            self.stop()
 
     def watch(self, on_progress: Callable[[float], None] | None = None) -> RunOutcome:
         world = self.procs.get("world")
@@ -148,8 +162,10 @@ class Launch:
         assert world.stdout is not None
         for line in world.stdout:  # "t <sim time>" lines until the world exits
             parts = line.split()
-            if on_progress and len(parts) == 2 and parts[0] == b"t":
-                on_progress(float(parts[1]))
+            if len(parts) == 2 and parts[0] == b"t":
+                self._ticking.set()
+                if on_progress:
+                    on_progress(float(parts[1]))
         status = world.wait()
         # agents leave by themselves when the world goes (within ~0.3 s); one that never reached
         # it (the world died starting up) would keep trying: stop it
@@ -158,6 +174,8 @@ class Launch:
         result_path = self.out / "result.json"
         result = json.loads(result_path.read_text()) if result_path.exists() else None
         procs = self._snapshot()
+        if self.bridge_failure is not None:
+            return RunOutcome(1, result, self.bridge_failure, procs)
         if self._stopping.is_set():
             return RunOutcome(130, result, "interrupted", procs)
         others = {n: p.returncode for n, p in self.procs.items() if n != "world"}

@@ -79,6 +79,9 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
         (["run", "t9"], "t9"),
         (["scenarios", "show", "nope"], "nope"),
         (["run", "t3", "--out", "/proc/rasteirinho-cannot-write"], "cannot write"),
+        (["run", "t3", "--save", "/proc/rasteirinho-cannot-write/x.rrd"], "cannot write a recording"),
+        (["run", "t3", "--mode", "realtime", "--speed", "max"], "--mode realtime"),
+        (["run", "t3", "--mode", "free"], "--mode"),
     ],
     ids=[
         "unknown-flag",
@@ -89,6 +92,9 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
         "unknown-scenario",
         "unknown-show",
         "unwritable-out",
+        "unwritable-save",
+        "realtime-max-speed",
+        "unknown-mode",
     ],
 )
 def test_bad_command_lines_exit_2_with_one_clear_line(args: list[str], needle: str) -> None:

@@ -6,6 +6,7 @@ half-written result. Figures (detection times) are printed; run with ``-s`` to s
 from __future__ import annotations
 
 import json
+import os
 import random
 import signal
 import subprocess
@@ -290,3 +291,42 @@ def test_result_file_killed_mid_write_is_old_or_new(tmp_path: Path) -> None:
         versions = list(pool.map(lambda t: _writer_kill_trial(*t), trials))
     print(f"\n20 kills mid-write: last complete versions {versions}")
     assert sum(v >= 0 for v in versions) >= 15  # it was writing when killed
+
+
+def test_viewer_bridge_dying_before_the_first_tick_ends_the_run_with_its_reason(tmp_path: Path) -> None:
+    """The world waits for the bridge to join before its first tick: a bridge that dies first
+    must not leave it waiting out its join timeout. The world is held (SIGSTOP) so that the
+    bridge surely dies before the run starts."""
+    p = subprocess.Popen(
+        cli("run", "t3", "--quiet", "--save", str(tmp_path / "rec.rrd"), "--out", str(tmp_path / "run")),
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        world: list[int] = []
+        bridge: list[int] = []
+        while time.monotonic() < deadline and not (world and bridge):
+            kids = descendants(p.pid)
+            world = [k for k in kids if "world" in cmdline(k)]
+            bridge = [k for k in kids if "viz.bridge" in cmdline(k)]
+            if world:
+                os.kill(world[0], signal.SIGSTOP)
+            time.sleep(0.005)
+        assert world and bridge
+        kids = descendants(p.pid)
+        kill_all(bridge)
+        time.sleep(0.5)
+        os.kill(world[0], signal.SIGCONT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        kill_all(sorted(descendants(p.pid)))
+    assert p.returncode == 1, err
+    assert "the viewer bridge was killed by SIGKILL before the run started" in err, err
+    assert not wait_gone(sorted(kids), 3.0)
+    assert not (tmp_path / "rec.rrd").exists()
+    result = tmp_path / "run" / "result.json"
+    assert not result.exists() or json.loads(result.read_text())["ticks"] == 0  # the run never started
