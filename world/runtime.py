@@ -213,8 +213,7 @@ class WorldRuntime:
                 raise RuntimeError(f"the viewer bridge did not join within {opts.join_timeout:.0f} s")
             wall0 = time.monotonic()
             if not self._stop.is_set():
-                loop = self._loop_realtime if opts.mode == "realtime" else self._loop
-                loop(sense_pub, truth_pub, on_tick)
+                self._loop(sense_pub, truth_pub, on_tick)
             completed = not self._stop.is_set()
             state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
             if completed:  # stopped: the launcher is stopping everyone; write the result now
@@ -244,11 +243,15 @@ class WorldRuntime:
             time.sleep(0.02)
 
     def _loop(self, sense_pub: dict[str, zenoh.Publisher], truth_pub: zenoh.Publisher, on_tick: Any) -> None:
+        """Per tick: Senses out, commands in (lockstep: wait for every one; realtime: whatever
+        arrives within the period), physics, truth out."""
         sim, dt = self.sim, self.sim.dt
+        realtime = self.opts.mode == "realtime"
+        speed = self.opts.speed
         n_ticks = round(self.scenario.duration / dt)
         seqs = self._seqs  # net watermark per agent, from its last command
         last = {a: STOP for a in self.ids}
-        pace0 = time.monotonic()
+        pace0 = deadline = time.monotonic()
         clock = time.perf_counter
         while sim.tick < n_ticks and not self._stop.is_set():
             k = sim.tick
@@ -257,20 +260,30 @@ class WorldRuntime:
                 wm = {p: seqs[p] for p in self.ids if p != a}
                 sense_pub[a].put(messages.encode(sim.sense(a, wm)))
             t1 = clock()
-            got = self._collect(k, seqs, last)
-            self._account(k, got, last)
+            if realtime:
+                assert speed is not None  # WorldOptions checks it
+                deadline += dt / speed
+                if deadline < time.monotonic():  # behind: count it and go on afresh, no burst of ticks
+                    self.overruns += 1
+                    deadline = time.monotonic() + dt / speed
+                got = self._collect_until(k, deadline, seqs, last)
+                self._account_realtime(k, got, last)
+            else:
+                got = self._collect(k, seqs, last)
+                self._account(k, got, last)
             t2 = clock()
             collisions = sim.step(last)
             t3 = clock()
             self.timing["sense"] += t1 - t0
             self.timing["wait"] += t2 - t1
             self.timing["physics"] += t3 - t2
-            self._tick_wall.append(t3 - t0)
+            # realtime: the world's own work (its waiting is the period's rest)
+            self._tick_wall.append(t3 - t0 - (t2 - t1 if realtime else 0.0))
             self._publish_truth(truth_pub, collisions, on_tick)
             if self._finished(last):
                 break
-            if self.opts.speed is not None:
-                lag = pace0 + sim.t / self.opts.speed - time.monotonic()
+            if speed is not None and not realtime:
+                lag = pace0 + sim.t / speed - time.monotonic()
                 if lag > 0:
                     time.sleep(lag)
 
@@ -289,44 +302,6 @@ class WorldRuntime:
 
     def _finished(self, last: dict[str, CommandIn]) -> bool:
         return all(last[a].done or a in self._crashed for a in self.ids)
-
-    def _loop_realtime(
-        self, sense_pub: dict[str, zenoh.Publisher], truth_pub: zenoh.Publisher, on_tick: Any
-    ) -> None:
-        """Free-running: one tick per ``dt / speed`` of wall time, whatever has arrived by then."""
-        sim, dt = self.sim, self.sim.dt
-        assert self.opts.speed is not None
-        period = dt / self.opts.speed  # [s] wall
-        n_ticks = round(self.scenario.duration / dt)
-        seqs = self._seqs
-        last = {a: STOP for a in self.ids}
-        clock = time.perf_counter
-        deadline = time.monotonic()
-        while sim.tick < n_ticks and not self._stop.is_set():
-            k = sim.tick
-            t0 = clock()
-            live = self._live()
-            for a in self.ids:
-                if a in live:
-                    wm = {p: seqs[p] for p in self.ids if p != a}
-                    sense_pub[a].put(messages.encode(sim.sense(a, wm)))
-            t1 = clock()
-            deadline += period
-            if deadline < time.monotonic():  # behind: count it and start afresh, no burst of ticks
-                self.overruns += 1
-                deadline = time.monotonic() + period
-            got = self._collect_until(k, deadline, seqs, last)
-            self._account_realtime(k, got, last)
-            t2 = clock()
-            collisions = sim.step(last)
-            t3 = clock()
-            self.timing["sense"] += t1 - t0
-            self.timing["wait"] += t2 - t1
-            self.timing["physics"] += t3 - t2
-            self._tick_wall.append(t3 - t0 - (t2 - t1))  # the world's own work, not the waiting
-            self._publish_truth(truth_pub, collisions, on_tick)
-            if self._finished(last):
-                break
 
     def _collect_until(
         self, k: int, deadline: float, seqs: dict[str, int], last: dict[str, CommandIn]
