@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 from support import rasteirinho
 
+from experiments.local import run_local
+from world.maps import Polygon, lab
 from world.scenario import load_scenario
 
 
@@ -22,15 +24,62 @@ def _real(tmp_path: Path, name: str, *overrides: str) -> dict:
     return r.result
 
 
-def test_s1_centre_of_mass_passes_the_cell_faster_than_classic_vff(tmp_path: Path) -> None:
-    """In the idealized closed loop (tests/test_planner_scenarios.py) classic VFF stalls for good
-    at this start and goal; with the robot's physics it is trapped for a long time and then slips
-    out, so here the assertion is the weaker one: centre-of-mass VFF passes much sooner."""
-    classic = _real(tmp_path, "s1-vff-minimum")["agents"]["a"]
+STALL_WINDOW = 30.0  # [s] the issue's stall: displacement over the last 30 s of simulated time ...
+STALL_DISPLACEMENT = 0.3  # [m] ... below 0.3 m
+
+
+def _protuberance_distance(x: float, y: float) -> float:
+    """Distance [m] from a point to the lab's protuberance (an axis-aligned box)."""
+    (prot,) = [s for s in lab().shapes if s.name == "cell-protuberance"]
+    assert isinstance(prot, Polygon)
+    xs, ys = zip(*prot.points, strict=True)
+    return math.hypot(max(min(xs) - x, 0.0, x - max(xs)), max(min(ys) - y, 0.0, y - max(ys)))
+
+
+def _displacement_over_last(result: dict, window: float) -> float:
+    """How far [m] agent a's true position moved over the last ``window`` seconds of the real
+    run. result.json keeps only the final pose, so the pose ``window`` earlier comes from the
+    in-process replay (experiments.local), which is the same run: its trajectory hash must equal
+    the real run's."""
+    replay = run_local(load_scenario(result["scenario"], [f"seed={result['seed']}"]))
+    assert replay.result["trajectory_sha256"] == result["trajectory_sha256"]
+    track = replay.trajectories["a"]  # true pose at the start of each tick
+    assert len(track) == result["ticks"]
+    back = round(window / result["config"]["world"]["dt"])
+    x0, y0, _ = track[len(track) - back]
+    x1, y1, _ = result["agents"]["a"]["final_pose"]
+    return math.hypot(x1 - x0, y1 - y0)
+
+
+def test_s1_classic_vff_stalls_at_the_protuberance_and_centre_of_mass_passes(tmp_path: Path) -> None:
+    """The issue's S1: with classic VFF the agent does not arrive, it stalls (moves less than
+    0.3 m over the last 30 s) near the protuberance of the central cell, without collision; the
+    same start and goal with centre-of-mass VFF arrive without collision.
+
+    The stall is the concave corner where the protuberance's danger zone (d_max = 2.7 m) meets
+    the cell's, right of the protuberance: the goal (behind the cell's left end) pulls up-left,
+    the cell pushes down and the protuberance down-right. The goal sits where centre-of-mass VFF
+    can still reach it around the cell's left end, which leaves classic VFF's trap only a few
+    degrees of margin: the start is aimed so the robot enters the corner (a start a few
+    centimetres off may instead creep down the protuberance's side and escape, see
+    s1-vff-minimum.toml)."""
+    s1 = _real(tmp_path, "s1-vff-minimum")
+    classic = s1["agents"]["a"]
+    x, y, _ = classic["final_pose"]
+    moved = _displacement_over_last(s1, STALL_WINDOW)
+    near = _protuberance_distance(x, y)
     passes = _real(tmp_path, "s3-com-passes")["agents"]["a"]
-    print(f"s1: vff arrived at {classic['time_to_goal']} s, vff-com at {passes['time_to_goal']} s")
-    assert passes["arrived"] and passes["collisions"] == 0 and classic["collisions"] == 0
-    assert not classic["arrived"] or classic["time_to_goal"] > 1.3 * passes["time_to_goal"]
+    print(
+        f"s1: vff stalled at ({x:.2f}, {y:.2f}), {near:.2f} m from the protuberance, moved {moved:.3f} m "
+        f"over the last {STALL_WINDOW:.0f} s of {s1['sim_time']:.0f} s; "
+        f"vff-com arrived at {passes['time_to_goal']:.1f} s"
+    )
+    assert not classic["arrived"] and classic["time_to_goal"] is None
+    assert s1["sim_time"] == pytest.approx(s1["config"]["duration"])  # ran to the end, not stopped
+    assert moved < STALL_DISPLACEMENT
+    assert classic["collisions"] == 0 and s1["collisions"] == 0 and classic["min_clearance"] > 0
+    assert near < 2.8  # on the edge of the protuberance's 2.7 m danger zone
+    assert passes["arrived"] and passes["collisions"] == 0 and passes["min_clearance"] > 0
 
 
 def test_aligned_case_auxiliary_point_is_faster_on_a_longer_path(tmp_path: Path) -> None:

@@ -3,8 +3,9 @@
 No network and no physics engine: planner + Aicardi controller (agents/control.py) + exact
 unicycle steps on the ``lab`` map with the truth pose, the paper's gains (γ = 0.4, λ = 0.1,
 k = 0.8, h = 1.5, v_max = 0.15 m/s, w_max = 1 rad/s, e_l = 1 m, dt = 0.1 s) and planner
-parameters (K_rep 2, K_att 1, α 0, d_max 2.7 m, d_min 0). The start/goal pairs in SCENARIOS were
-found by search with these loops and are meant as the built-in scenarios' starts and goals.
+parameters (K_rep 2, K_att 1, α 0, d_max 2.7 m, d_min 0). The start/goal pairs in SCENARIOS are
+the built-in scenarios' starts and goals, found by search with these loops (S1's with the full
+simulation, where its trap is narrower: see tests/test_planner_outcomes.py).
 
 Measures:
 - arrived: within 0.05 m of the goal (inside e_l the controller drives to the goal itself);
@@ -49,7 +50,7 @@ class Scenario:
     description: str
 
 
-S1 = ((12.0, 3.0), (3.5, 10.3))  # lower corridor -> top-left, behind the cell's left end [m]
+S1 = ((10.41, 2.78), (3.8, 10.0))  # lower corridor -> top-left, behind the cell's left end [m]
 S2_MINIMUM = ((6.5, 9.4), (9.9, 5.3))  # upper passage -> the notch right of the protuberance [m]
 S2_OSCILLATION = ((17.7, 8.3), (2.7, 0.4))  # right of the cell -> lower left corner [m]
 ALIGNED = ((3.5, 6.9), (15.9, 8.0))  # the cell's centre of mass lies on the start-goal line [m]
