@@ -171,8 +171,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         speed = _pace(args)
     except (ScenarioError, ValueError) as e:
         return _fail(str(e))
-    if args.save is not None and not os.access(args.save.resolve().parent, os.W_OK):
-        return _fail(f"{args.save}: cannot write a recording there; pass --save FILE.rrd in a writable one")
+    if args.save is not None:  # its directory first: nothing is created when it cannot be
+        try:
+            args.save.resolve().parent.mkdir(parents=True, exist_ok=True)
+            if not os.access(args.save.resolve().parent, os.W_OK):
+                raise PermissionError(13, "permission denied")
+        except OSError as e:
+            return _fail(
+                f"{args.save}: cannot write a recording there ({e.strerror}); pass --save FILE.rrd elsewhere"
+            )
     req = launcher.RunRequest(source=args.scenario, overrides=_overrides(args), speed=speed)
     out = args.out or Path("out") / f"{scenario.name}-{req.run_id}"
     try:
