@@ -88,15 +88,15 @@ def test_killed_agent_is_stopped_then_rejoins(tmp_path: Path) -> None:
     assert not _still(truth.poses, "a", range(r, result["ticks"]))
 
 
-def test_killed_world_ends_every_agent_and_the_launcher_fails(tmp_path: Path) -> None:
-    p = subprocess.Popen(
-        cli("run", "t3", "--quiet", "--speed", "1", "--out", str(tmp_path)),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
+def _launcher(args: list[str]) -> subprocess.Popen[str]:
+    """A ``rasteirinho`` command in the background, its stderr kept for the assertions."""
+    return subprocess.Popen(
+        args, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT
     )
+
+
+def test_killed_world_ends_every_agent_and_the_launcher_fails(tmp_path: Path) -> None:
+    p = _launcher(cli("run", "t3", "--quiet", "--speed", "1", "--out", str(tmp_path)))
     try:
         deadline = time.monotonic() + 30
         kids: set[int] = set()
@@ -297,13 +297,8 @@ def test_viewer_bridge_dying_before_the_first_tick_ends_the_run_with_its_reason(
     """The world waits for the bridge to join before its first tick: a bridge that dies first
     must not leave it waiting out its join timeout. The world is held (SIGSTOP) so that the
     bridge surely dies before the run starts."""
-    p = subprocess.Popen(
-        cli("run", "t3", "--quiet", "--save", str(tmp_path / "rec.rrd"), "--out", str(tmp_path / "run")),
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
+    p = _launcher(
+        cli("run", "t3", "--quiet", "--save", str(tmp_path / "rec.rrd"), "--out", str(tmp_path / "run"))
     )
     try:
         deadline = time.monotonic() + 30

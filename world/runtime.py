@@ -309,14 +309,11 @@ class WorldRuntime:
         """Realtime: take every command that arrives before ``deadline`` (monotonic [s]); the
         newest per agent (by tick, then sequence) wins. Returns who was heard this period."""
         got: set[str] = set()
-        while not self._stop.is_set():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            try:
-                aid, cmd = self._cmds.get(timeout=min(remaining, 0.05))
-            except queue.Empty:
+        while not self._stop.is_set() and time.monotonic() < deadline:
+            item = self._next_command(deadline)
+            if item is None:
                 continue
+            aid, cmd = item
             if cmd.tick > k:
                 self._count("future-tick")
                 continue
@@ -325,9 +322,19 @@ class WorldRuntime:
                 continue
             if cmd.tick < k:
                 self.late_commands += 1  # answered a Sense of an earlier period: still the newest
-            self._accept(aid, cmd, cmd.tick, seqs, last)
-            got.add(aid)
+            if self._accept(aid, cmd, cmd.tick, seqs, last):
+                got.add(aid)
         return got
+
+    def _next_command(self, deadline: float) -> tuple[str, messages.Command] | None:
+        """The next queued command, waiting until ``deadline`` (monotonic [s]) at the most."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return None
+        try:
+            return self._cmds.get(timeout=min(remaining, 0.05))
+        except queue.Empty:
+            return None
 
     def _crash(self, k: int, a: str, last: dict[str, CommandIn]) -> None:
         """``a`` has no liveliness token: mark it crashed (once) and stop its robot."""
@@ -406,18 +413,10 @@ class WorldRuntime:
         with self._alive_lock:
             back = {a for a in self._crashed - self._missed if self._back_at.get(a, k) < k}
         excluded = (self._stalled.keys() - self._catching_up) | (self._crashed - back)
-        while True:
-            waiting = self._live() - excluded - got
-            if not waiting or self._stop.is_set():
-                break
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            try:
-                aid, cmd = self._cmds.get(timeout=min(remaining, 0.05))
-            except queue.Empty:
-                continue
-            self._take(aid, cmd, k, seqs, last, got)
+        while self._live() - excluded - got and not self._stop.is_set() and time.monotonic() < deadline:
+            item = self._next_command(deadline)
+            if item is not None:
+                self._take(*item, k, seqs, last, got)
         while True:  # commands already here from stalled or rejoined agents
             try:
                 aid, cmd = self._cmds.get_nowait()
