@@ -80,6 +80,7 @@ class Inbox:
         self._upto = dict.fromkeys(peers, -1)  # highest seq with every seq below it heard or given up
         self._seen = dict.fromkeys(peers, -1)  # highest seq accepted
         self._given_up = dict.fromkeys(peers, 0)  # seqs below a drain's watermark never heard
+        self._floor = dict.fromkeys(peers, -1)  # realtime: a peer's sequence per the world (bound)
         self._started = False  # a first Sense has set where the peers' sequences stand
         self.rejections = Rejections()
 
@@ -128,7 +129,7 @@ class Inbox:
             if msg.seq <= self._upto[sender] or msg.seq in pending:
                 self.rejections.add("stale-seq")
                 return
-            if self._started and msg.seq > self._upto[sender] + SEQ_SLACK:
+            if self._started and msg.seq > max(self._upto[sender], self._floor[sender]) + SEQ_SLACK:
                 self.rejections.add("seq-jump")
                 return
             if len(pending) >= MAX_PENDING:
@@ -167,6 +168,15 @@ class Inbox:
                 self._upto[sender] = max(self._upto[sender], wm)
                 self._advance(sender)
         return out
+
+    def bound(self, watermarks: dict[str, int]) -> None:
+        """Realtime: the world's watermarks (over TCP, so trusted) say how far each peer really
+        is; a peer's sequence may run ``SEQ_SLACK`` past them, however many of its messages
+        the UDP transport lost since the last one heard (they are counted at the next drain)."""
+        with self._cond:
+            for p, w in watermarks.items():
+                if p in self._floor:
+                    self._floor[p] = max(self._floor[p], w)
 
     def heard(self) -> dict[str, int]:
         """The highest sequence accepted from each peer (realtime: drain up to here)."""
@@ -238,8 +248,8 @@ class AgentRuntime:
                     continue
                 cfg = messages.decode(reply.ok.payload.to_bytes(), messages.Config)
                 transport = cfg.agent.get("transport") or {}
-                if transport.get("mode") == "realtime":
-                    self.net_endpoint = str(transport["net"])
+                if transport.get("mode") == "realtime":  # the world's UDP twin of what we reached
+                    self.net_endpoint = session.as_udp(self.opts.connect)
                 return from_config(cfg.agent, cfg.map)
             time.sleep(0.1)
         raise ConfigUnavailableError(f"no configuration for agent {self.opts.id!r} of run {self.opts.run!r}")
@@ -264,11 +274,13 @@ class AgentRuntime:
             guard = Guard(config)
             inbox = Inbox(opts.id, config.peers, guard)
             self._inbox = inbox
+            net_pub = self._peer_traffic(z, inbox)  # first: no peer message predates the first Sense
+            if net_pub is None:
+                return 1  # stopped while connecting
             z.declare_subscriber(keys.sense(opts.id), lambda s: self._on_sense(s, guard))
             z.declare_subscriber(keys.state, self._on_state)
             block = zenoh.CongestionControl.BLOCK
             cmd_pub = z.declare_publisher(keys.cmd(opts.id), congestion_control=block)
-            net_pub = self._peer_traffic(z, inbox)
             tele_pub = z.declare_publisher(keys.telemetry(opts.id))
             token = z.liveliness().declare_token(keys.alive("agent", opts.id))
             status = self._loop(config, inbox, cmd_pub, net_pub, tele_pub)
@@ -279,9 +291,10 @@ class AgentRuntime:
                 self._net_session.close()
             z.close()
 
-    def _peer_traffic(self, z: zenoh.Session, inbox: Inbox) -> dict[str, zenoh.Publisher]:
+    def _peer_traffic(self, z: zenoh.Session, inbox: Inbox) -> dict[str, zenoh.Publisher] | None:
         """Subscribe to the peers' messages and declare this agent's publishers: over ``z``,
-        reliable, in lockstep; over a UDP session of their own, best effort, in realtime."""
+        reliable, in lockstep; over a UDP session of their own, best effort, in realtime.
+        None when stopped while that session was connecting."""
         keys = self.keys
         if self.net_endpoint is None:
             z.declare_subscriber(keys.all_net, inbox.on_sample)
@@ -289,13 +302,19 @@ class AgentRuntime:
             return {
                 t: z.declare_publisher(keys.net(t, self.opts.id), congestion_control=block) for t in TOPICS
             }
+        endpoint, opts = self.net_endpoint, self.opts
         try:
-            net = session.open_client_session(
-                self.net_endpoint, self.opts.zenoh_config, self.opts.access, timeout=self.opts.config_timeout
+            net = session.open_unless(
+                self._stop,
+                lambda: session.open_client_session(
+                    endpoint, opts.zenoh_config, opts.access, timeout=opts.config_timeout
+                ),
             )
         except zenoh.ZError as e:
             why = str(e).split(" at /", 1)[0]
             raise WorldUnreachableError(f"cannot reach the world at {self.net_endpoint}: {why}") from None
+        if net is None:
+            return None
         self._net_session = net
         self.net_links = [
             {"dst": str(link.get("dst")), "reliability": str(link.get("reliability"))}
@@ -345,6 +364,7 @@ class AgentRuntime:
                 inbox.start(sense.watermarks)
                 first = False
             if realtime:  # whatever has arrived: nobody waits
+                inbox.bound(sense.watermarks)
                 upto = inbox.heard()
             else:
                 upto = sense.watermarks

@@ -27,8 +27,8 @@ def _speed(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--speed takes 'max' or a positive factor, not {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"--speed factor must be positive, not {text!r}")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"--speed factor must be positive and finite, not {text!r}")
     return value
 
 
@@ -171,6 +171,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         speed = _pace(args)
     except (ScenarioError, ValueError) as e:
         return _fail(str(e))
+    if args.plot is not None and args.mode == "realtime":
+        return _fail("--plot draws a lockstep replay, which a realtime run cannot match; drop one of them")
     if args.save is not None:  # its directory first: nothing is created when it cannot be
         try:
             args.save.resolve().parent.mkdir(parents=True, exist_ok=True)

@@ -82,6 +82,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
         (["run", "t3", "--save", "/proc/rasteirinho-cannot-write/x.rrd"], "cannot write a recording"),
         (["run", "t3", "--mode", "realtime", "--speed", "max"], "--mode realtime"),
         (["run", "t3", "--mode", "free"], "--mode"),
+        (["run", "t3", "--mode", "realtime", "--plot", "/tmp"], "--plot"),
+        (["run", "t3", "--speed", "inf"], "--speed"),
     ],
     ids=[
         "unknown-flag",
@@ -95,6 +97,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
         "unwritable-save",
         "realtime-max-speed",
         "unknown-mode",
+        "realtime-plot",
+        "infinite-speed",
     ],
 )
 def test_bad_command_lines_exit_2_with_one_clear_line(args: list[str], needle: str) -> None:

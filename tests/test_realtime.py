@@ -11,9 +11,10 @@ from pathlib import Path
 from scipy.stats import norm
 from support import rasteirinho
 
-from agents.runtime import Inbox
+from agents.runtime import SEQ_SLACK, Inbox
 from comms import messages
 from comms.keys import Keys
+from world.guard import CommandGuard, Limits
 
 SPEED = "4"  # sim seconds per wall second: free-running still, a short test
 
@@ -109,3 +110,47 @@ def test_inbox_counts_sequences_never_heard_as_gaps_and_drains_in_order() -> Non
     inbox.on_sample(_pose("b", 8))
     assert [m.seq for _, _, m in inbox.drain(inbox.heard())] == [8]
     assert inbox.gaps() == {"b": 3, "c": 0}  # nothing new missing
+
+
+def test_inbox_hears_a_peer_again_after_a_burst_longer_than_the_sequence_slack() -> None:
+    """Realtime: the world's watermarks (over TCP) move the bound for far-ahead sequences, so a
+    burst lost on UDP costs those messages, counted, and not every later one."""
+    inbox = Inbox("a", ("b",))
+    inbox.start({"b": -1})
+    for seq in range(5):
+        inbox.on_sample(_pose("b", seq))
+    assert len(inbox.drain(inbox.heard())) == 5
+    burst = 3 * SEQ_SLACK  # 5 .. 5 + burst - 1 lost on the way
+    first = 5 + burst
+    inbox.on_sample(_pose("b", first))
+    assert inbox.rejected == {"seq-jump": 1}  # without the world's word, far ahead is forged
+    inbox.bound({"b": first - 1})  # the world has seen b publish up to there
+    for seq in range(first, first + 10):
+        inbox.on_sample(_pose("b", seq))
+    assert [m.seq for _, _, m in inbox.drain(inbox.heard())] == list(range(first, first + 10))
+    assert inbox.gaps() == {"b": burst}
+
+
+def _command(transport: object) -> messages.Command:
+    return messages.Command(
+        tick=3, v=0.1, w=0.0, seq=4, est=(1.0, 1.0, 0.0), done=False, sent=4, received=4, dropped=0,
+        links={}, transport=transport,
+    )  # fmt: skip
+
+
+def test_world_refuses_a_transport_report_that_is_not_a_realtime_agents() -> None:
+    ids, lim, bounds = ("a", "b"), {"a": Limits(1.0, 1.0), "b": Limits(1.0, 1.0)}, (0.0, 0.0, 10.0, 10.0)
+    lockstep, realtime = CommandGuard(ids, lim, bounds), CommandGuard(ids, lim, bounds, realtime=True)
+    good = {"links": [{"dst": "udp/127.0.0.1:7447", "reliability": "BestEffort"}], "lost": {"b": 2}}
+    assert lockstep.check("a", _command(None)) is None and realtime.check("a", _command(good)) is None
+    assert lockstep.check("a", _command(good)) == "bad-transport"  # lockstep agents report none
+    forged = [
+        {"links": [], "lost": {"b": b"\0"}},  # bytes would break result.json
+        {"links": [], "lost": {"a": 1}},  # itself is no peer
+        {"links": [], "lost": {"b": -1}},
+        {"links": [{"dst": "x" * 129, "reliability": "BestEffort"}], "lost": {}},
+        {"links": [{"dst": "udp/x"}] * 5, "lost": {}},
+        {"links": [], "lost": {}, "pad": "x" * 1000},
+        ["links"],
+    ]
+    assert [realtime.check("a", _command(t)) for t in forged] == ["bad-transport"] * len(forged)

@@ -24,6 +24,7 @@ EST_MARGIN = 50.0  # [m] how far outside the free-space bounds an estimate may b
 SEQ_PER_TICK = 2  # net messages an agent publishes per tick at most (a pose and an obstacle)
 SEQ_SLACK = 2  # extra sequence numbers tolerated on top of that
 MAX_REJECTED_KEYS = 32  # reasons an agent may report (they end up in result.json)
+MAX_TRANSPORT_LINKS = 4  # links an agent may report in realtime (it has one UDP session)
 # agents.control.ControllerParams defaults, for scenarios that leave v_max / w_max unset (the
 # world does not import agents; tests/test_intruders.py checks the two stay equal)
 V_MAX_DEFAULT = 0.15  # [m/s]
@@ -50,8 +51,10 @@ class CommandGuard:
         ids: Sequence[str],
         limits_by_agent: Mapping[str, Limits],
         bounds: tuple[float, float, float, float],
+        realtime: bool = False,
     ) -> None:
         self.ids = frozenset(ids)
+        self.realtime = realtime
         self.limits = dict(limits_by_agent)
         x0, y0, x1, y1 = bounds
         m = EST_MARGIN
@@ -74,7 +77,29 @@ class CommandGuard:
             len(r) > 64 or n < 0 for r, n in cmd.rejected.items()
         ):
             return "bad-rejected"
+        if not self._transport_ok(aid, cmd.transport):
+            return "bad-transport"
         return None
+
+    def _transport_ok(self, aid: str, transport: object) -> bool:
+        """None in lockstep; in realtime ``{"links": [{"dst": str, "reliability": str}, ...],
+        "lost": {peer: int >= 0}}``, small (it ends up in result.json)."""
+        if transport is None:
+            return True
+        if not self.realtime or not isinstance(transport, dict) or transport.keys() != {"links", "lost"}:
+            return False
+        links, lost = transport["links"], transport["lost"]
+        if not isinstance(links, list) or len(links) > MAX_TRANSPORT_LINKS:
+            return False
+        for link in links:
+            if not isinstance(link, dict) or link.keys() != {"dst", "reliability"}:
+                return False
+            if not all(isinstance(v, str) and len(v) <= 128 for v in link.values()):
+                return False
+        peers = self.ids - {aid}
+        return isinstance(lost, dict) and all(
+            p in peers and isinstance(n, int) and not isinstance(n, bool) and n >= 0 for p, n in lost.items()
+        )
 
     @staticmethod
     def check_seq(seq: int, last_seq: int, ticks_since: int) -> str | None:

@@ -104,7 +104,10 @@ class WorldRuntime:
         self._cmd_tick = dict.fromkeys(self.ids, -1)  # tick of each agent's last accepted command
         self.commands = dict.fromkeys(self.ids, 0)  # accepted commands per agent
         self.guard = CommandGuard(
-            self.ids, {a.id: limits(a.controller) for a in scenario.agents}, self.sim.geometry.bounds
+            self.ids,
+            {a.id: limits(a.controller) for a in scenario.agents},
+            self.sim.geometry.bounds,
+            realtime=opts.mode == "realtime",
         )
         # wall time per phase of the loop [s]: sensors+cameras+publish, waiting for commands
         # (the agents' pipelines and the messaging), physics+metrics
@@ -170,7 +173,7 @@ class WorldRuntime:
             tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
             cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self._seqs.get(aid, -1)}
         if self.opts.mode == "realtime":
-            cfg["transport"] = {"mode": "realtime", "net": session.as_udp(self.opts.listen)}
+            cfg["transport"] = {"mode": "realtime"}  # peer traffic over UDP, where the agent reached us
         reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
         query.reply(self.keys.config(aid), messages.encode(reply))
 
@@ -363,14 +366,14 @@ class WorldRuntime:
                     continue
                 self._crashed.discard(a)
                 self._event(k, a, "rejoined")
-            if a in got and a in self._stalled:
-                self._event(k, a, "resumed")
-                del self._stalled[a]
-            elif a not in got and k - self._cmd_tick[a] >= hold_ticks:
+            if k - self._cmd_tick[a] >= hold_ticks:  # its newest command answers an old Sense
                 if a not in self._stalled:
                     self._stalled[a] = k
                     self._event(k, a, "stalled")
                 last[a] = STOP
+            elif a in self._stalled:
+                self._event(k, a, "resumed")
+                del self._stalled[a]
 
     def _account(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
         """Crashes (liveliness lost), rejoins, stalls (late commands) and the motor watchdog."""
