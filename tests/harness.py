@@ -53,7 +53,7 @@ class ManualRun:
     ) -> None:
         self.tmp, self.run, self.ids = tmp, run, list(agents)
         tmp.mkdir(parents=True, exist_ok=True)
-        self.endpoint = session.endpoint(session.LOOPBACK, session.free_port())
+        self.endpoint = session.endpoint(session.LOOPBACK, session.free_port(udp=True))  # realtime: UDP too
         self.result_path = tmp / "result.json"
         self.agent_args = list(agent_args)
         self.t = 0.0

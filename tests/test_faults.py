@@ -88,6 +88,35 @@ def test_killed_agent_is_stopped_then_rejoins(tmp_path: Path) -> None:
     assert not _still(truth.poses, "a", range(r, result["ticks"]))
 
 
+def test_killed_agent_is_stopped_then_rejoins_in_realtime_mode(tmp_path: Path) -> None:
+    """The same crash and rejoin with nobody waiting for anybody: the world free-runs on the
+    wall clock and the agents' peer traffic goes over UDP."""
+    run = ManualRun(tmp_path, world_args=["--mode", "realtime", "--speed", "2", "--duration", "20"])
+    truth = TruthLog(run.run, run.endpoint)
+    try:
+        run.wait_sim(3.0)
+        t_kill = time.time()
+        run.agents["a"].kill()
+        run.agents["a"].wait()
+        time.sleep(1.5)
+        again = run.spawn_agent("a", tag="-again")
+        result = run.finish()
+        assert again.wait(10) == 0 and run.world.returncode == 0
+    finally:
+        truth.close()
+        run.close()
+    assert result["mode"] == "realtime" and result["completed"]
+    (crash,) = _events(result, "a", "crashed")
+    (rejoin,) = _events(result, "a", "rejoined")
+    assert crash["wall"] - t_kill < 1.0
+    c, r = crash["tick"], rejoin["tick"]
+    assert c + 20 < r  # 1.5 s of wall at speed 2: some 30 ticks without a
+    assert _still(truth.poses, "a", range(c + 2, r))  # stopped by the watchdog meanwhile
+    assert not _still(truth.poses, "b", range(c + 2, r))  # b drove on, nobody waited
+    assert not _still(truth.poses, "a", range(r + 1, result["ticks"]))  # a drives again
+    assert result["agents"]["a"]["net"]["transport"]["links"][0]["reliability"] == "BestEffort"
+
+
 def _launcher(args: list[str]) -> subprocess.Popen[str]:
     """A ``rasteirinho`` command in the background, its stderr kept for the assertions."""
     return subprocess.Popen(

@@ -351,21 +351,32 @@ class WorldRuntime:
             self._event(k, a, "crashed", lost)
         last[a] = STOP
 
+    def _not_driving(self, k: int, a: str, live: set[str], got: set[str], last: dict[str, CommandIn]) -> bool:
+        """Crash and rejoin, for both loops: True (and ``a`` stopped) while ``a`` has no
+        liveliness token, or has one again but sent no command yet; its first command is the
+        rejoin."""
+        if a not in live:
+            self._crash(k, a, last)
+            return True
+        if a in self._crashed:
+            if a not in got:
+                last[a] = STOP  # back on Zenoh but not driving yet
+                if self._back_at.get(a, k) < k:
+                    self._missed.add(a)  # lockstep: waited for in vain, not again until heard from
+                return True
+            self._crashed.discard(a)
+            self._missed.discard(a)
+            self._event(k, a, "rejoined")
+        return False
+
     def _account_realtime(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
         """Crashes and rejoins as in lockstep; a robot whose newest command is older than
         ``hold_limit`` is stopped (the motor watchdog) until a fresh one arrives."""
         live = self._live()
         hold_ticks = max(1, round(self.opts.hold_limit / self.sim.dt))
         for a in self.ids:
-            if a not in live:
-                self._crash(k, a, last)
+            if self._not_driving(k, a, live, got, last):
                 continue
-            if a in self._crashed:
-                if a not in got:
-                    last[a] = STOP  # back on Zenoh but not driving yet
-                    continue
-                self._crashed.discard(a)
-                self._event(k, a, "rejoined")
             if k - self._cmd_tick[a] >= hold_ticks:  # its newest command answers an old Sense
                 if a not in self._stalled:
                     self._stalled[a] = k
@@ -380,18 +391,8 @@ class WorldRuntime:
         live = self._live()
         hold_ticks = round(self.opts.hold_limit / self.sim.dt)
         for a in self.ids:
-            if a not in live:
-                self._crash(k, a, last)
+            if self._not_driving(k, a, live, got, last):
                 continue
-            if a in self._crashed:
-                if a not in got:
-                    last[a] = STOP  # back on Zenoh but not driving yet
-                    if self._back_at.get(a, k) < k:
-                        self._missed.add(a)  # waited for in vain: not again until heard from
-                    continue
-                self._crashed.discard(a)
-                self._missed.discard(a)
-                self._event(k, a, "rejoined")
             if a in got:
                 if a in self._stalled:
                     self._event(k, a, "resumed")
