@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -47,21 +48,34 @@ class _PeerView:
         self.peers[m.tick] = set(m.data["peers"])
 
 
+def _kill_a_then_restart(run: ManualRun, meanwhile: Callable[[], None] = lambda: None) -> tuple[float, dict]:
+    """SIGKILL agent a at 3 s of sim, start it again by hand 1.5 s of wall time later (after
+    ``meanwhile``); returns the kill's wall time and the run's result."""
+    run.wait_sim(3.0)
+    t_kill = time.time()
+    run.agents["a"].kill()
+    run.agents["a"].wait()
+    time.sleep(1.5)
+    meanwhile()
+    again = run.spawn_agent("a", tag="-again")
+    result = run.finish()
+    assert again.wait(10) == 0 and run.world.returncode == 0
+    return t_kill, result
+
+
 def test_killed_agent_is_stopped_then_rejoins(tmp_path: Path) -> None:
     run = ManualRun(tmp_path, world_args=["--speed", "2", "--duration", "20"])
     truth = TruthLog(run.run, run.endpoint)
     view = _PeerView(truth._z, run.run, "b")
-    try:
-        run.wait_sim(3.0)
-        t_kill = time.time()
-        run.agents["a"].kill()
-        run.agents["a"].wait()
-        time.sleep(1.5)  # 3 s of sim: longer than b's peer time-to-live (2 s)
+    resumes: list[dict] = []
+
+    def ask_config() -> None:  # what a rejoining agent will be told
         replies = [r.ok for r in truth._z.get(Keys(run.run).config("a"), timeout=5.0) if r.ok is not None]
-        resume = messages.decode(replies[0].payload.to_bytes(), messages.Config).agent["resume"]
-        again = run.spawn_agent("a", tag="-again")
-        result = run.finish()
-        assert again.wait(10) == 0 and run.world.returncode == 0
+        resumes.append(messages.decode(replies[0].payload.to_bytes(), messages.Config).agent["resume"])
+
+    try:
+        t_kill, result = _kill_a_then_restart(run, ask_config)  # 3 s of sim down: > b's peer TTL (2 s)
+        (resume,) = resumes
     finally:
         truth.close()
         run.close()
@@ -94,14 +108,7 @@ def test_killed_agent_is_stopped_then_rejoins_in_realtime_mode(tmp_path: Path) -
     run = ManualRun(tmp_path, world_args=["--mode", "realtime", "--speed", "2", "--duration", "20"])
     truth = TruthLog(run.run, run.endpoint)
     try:
-        run.wait_sim(3.0)
-        t_kill = time.time()
-        run.agents["a"].kill()
-        run.agents["a"].wait()
-        time.sleep(1.5)
-        again = run.spawn_agent("a", tag="-again")
-        result = run.finish()
-        assert again.wait(10) == 0 and run.world.returncode == 0
+        t_kill, result = _kill_a_then_restart(run)
     finally:
         truth.close()
         run.close()
