@@ -12,11 +12,12 @@ callbacks; refusals are counted by reason and reported in every ``Command`` and 
 After a stall (SIGSTOP, then SIGCONT) the queued Senses are all valid and in order, and only the
 newest is acted on.
 
-Realtime mode (the world's config reply says so, with the UDP endpoint to use): the agent opens
-a second Zenoh session over UDP for its peer messages, published best effort with congestion
-control DROP, and acts on every Sense as it comes, with whatever peer messages have arrived by
-then: it waits for no watermark. Messages the UDP transport loses show as sequence gaps, counted
-per sender in the ``transport`` entry of each Command, beside the links Zenoh reports in use.
+Realtime mode (the world's config reply says so): the agent opens a second Zenoh session over
+UDP, to the UDP twin of the endpoint it reached the world at, for its peer messages, published
+best effort with congestion control DROP, and acts on every Sense as it comes, with whatever
+peer messages have arrived by then: it waits for no watermark. Messages the UDP transport loses
+show as sequence gaps, counted per sender in the ``transport`` entry of each Command, beside the
+links Zenoh reports in use.
 """
 
 from __future__ import annotations
@@ -312,7 +313,7 @@ class AgentRuntime:
             )
         except zenoh.ZError as e:
             why = str(e).split(" at /", 1)[0]
-            raise WorldUnreachableError(f"cannot reach the world at {self.net_endpoint}: {why}") from None
+            raise WorldUnreachableError(f"cannot reach the world at {endpoint}: {why}") from None
         if net is None:
             return None
         self._net_session = net
@@ -347,6 +348,7 @@ class AgentRuntime:
         state = pipeline.initial_state(config)
         sent = received = dropped = 0
         first = True
+        realtime = self.net_endpoint is not None
         while not self._stop.is_set():
             try:
                 sense = self._sense.get(timeout=0.1)
@@ -356,7 +358,6 @@ class AgentRuntime:
                 if self._world_gone.is_set():
                     return 1
                 continue
-            realtime = self.net_endpoint is not None
             while not realtime and not self._sense.empty():  # behind (stopped, then continued):
                 sense = self._sense.get_nowait()  # act on the newest
                 self.skipped_ticks += 1

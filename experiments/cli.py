@@ -174,9 +174,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plot is not None and args.mode == "realtime":
         return _fail("--plot draws a lockstep replay, which a realtime run cannot match; drop one of them")
     if args.save is not None:  # its directory first: nothing is created when it cannot be
+        where = args.save.resolve().parent
         try:
-            args.save.resolve().parent.mkdir(parents=True, exist_ok=True)
-            if not os.access(args.save.resolve().parent, os.W_OK):
+            where.mkdir(parents=True, exist_ok=True)
+            if not os.access(where, os.W_OK):
                 raise PermissionError(13, "permission denied")
         except OSError as e:
             return _fail(

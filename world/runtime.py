@@ -68,13 +68,17 @@ class WorldOptions:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}: expected one of {', '.join(MODES)}")
-        if self.mode == "realtime" and self.speed is None:
+        if self.realtime and self.speed is None:
             raise ValueError("realtime mode runs on the wall clock: give a speed factor, not max")
+
+    @property
+    def realtime(self) -> bool:
+        return self.mode == "realtime"
 
     @property
     def endpoints(self) -> list[str]:
         """Where the world listens: ``listen``, plus its UDP twin in realtime mode."""
-        return [self.listen, session.as_udp(self.listen)] if self.mode == "realtime" else [self.listen]
+        return [self.listen, session.as_udp(self.listen)] if self.realtime else [self.listen]
 
 
 class WorldRuntime:
@@ -107,7 +111,7 @@ class WorldRuntime:
             self.ids,
             {a.id: limits(a.controller) for a in scenario.agents},
             self.sim.geometry.bounds,
-            realtime=opts.mode == "realtime",
+            realtime=opts.realtime,
         )
         # wall time per phase of the loop [s]: sensors+cameras+publish, waiting for commands
         # (the agents' pipelines and the messaging), physics+metrics
@@ -172,7 +176,7 @@ class WorldRuntime:
         if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
             tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
             cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self._seqs.get(aid, -1)}
-        if self.opts.mode == "realtime":
+        if self.opts.realtime:
             cfg["transport"] = {"mode": "realtime"}  # peer traffic over UDP, where the agent reached us
         reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
         query.reply(self.keys.config(aid), messages.encode(reply))
@@ -249,8 +253,8 @@ class WorldRuntime:
         """Per tick: Senses out, commands in (lockstep: wait for every one; realtime: whatever
         arrives within the period), physics, truth out."""
         sim, dt = self.sim, self.sim.dt
-        realtime = self.opts.mode == "realtime"
-        speed = self.opts.speed
+        realtime, speed = self.opts.realtime, self.opts.speed
+        period = dt / speed if speed is not None else 0.0  # [s] wall per tick (realtime)
         n_ticks = round(self.scenario.duration / dt)
         seqs = self._seqs  # net watermark per agent, from its last command
         last = {a: STOP for a in self.ids}
@@ -264,11 +268,10 @@ class WorldRuntime:
                 sense_pub[a].put(messages.encode(sim.sense(a, wm)))
             t1 = clock()
             if realtime:
-                assert speed is not None  # WorldOptions checks it
-                deadline += dt / speed
+                deadline += period
                 if deadline < time.monotonic():  # behind: count it and go on afresh, no burst of ticks
                     self.overruns += 1
-                    deadline = time.monotonic() + dt / speed
+                    deadline = time.monotonic() + period
                 got = self._collect_until(k, deadline, seqs, last)
                 self._account_realtime(k, got, last)
             else:
