@@ -411,12 +411,7 @@ def _recording_trial(out: Path, mode: str, old: bytes | None, rng: random.Random
                     killed = "nothing"
                 finally:
                     os.close(fd)
-            try:
-                status = tree.status(4)
-            except queue.Empty:  # a bridge killed before it joined: the world waits for it, so stop
-                tree.send("SIGTERM")  # the run as a user would (Ctrl-C)
-                status = tree.status(15)
-                killed += "+stopped"
+            status = tree.status(15)  # a bridge killed before the first tick ends the run at once too
             left = tree.left_after(GONE)
     finally:
         tree.close()
@@ -445,7 +440,11 @@ def _recording_trial(out: Path, mode: str, old: bytes | None, rng: random.Random
             state = "new, whole run"
     if status == 0 and killed == "nothing":
         assert state == "new, whole run", state
-    assert status in (0, -signal.SIGKILL, 130), (status, log.read_text())
+    if status == 1:  # the bridge died before the first tick: the launcher stops the run and says why
+        assert killed == "bridge", (killed, log.read_text())
+        assert "the viewer bridge was killed by SIGKILL before the run started" in log.read_text()
+        state += ", run ended before its first tick"
+    assert status in (0, 1, -signal.SIGKILL, 130), (status, log.read_text())
     return mode, killed, state + (" (+ its .partial)" if left_partial else "")
 
 
