@@ -1,4 +1,4 @@
-"""The ``rasteirinho`` command: run, scenarios, world, agent.
+"""The ``rasteirinho`` command: run, scenarios, world, agent, agents, router.
 
 Exit status: 0 the run completed (collisions are a result, not an error); 2 bad input (scenario,
 key, flag); 1 an internal failure; 130 interrupted.
@@ -79,12 +79,16 @@ def _network_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--secure",
-        action="store_true",
-        help="per-process Zenoh users and access control: each agent may publish only its own keys",
+        nargs="?",
+        const="users",
+        default=None,
+        choices=("users", "certs"),
+        help="per-process Zenoh credentials and access control: each agent may publish only its own keys; "
+        "'users' (the default) by user and password, 'certs' by certificate over mutual TLS",
     )
 
 
-PROCESS_COMMANDS = ("world", "agent")  # the run's own processes: started many at a time
+PROCESS_COMMANDS = ("world", "agent", "agents", "router")  # the run's own processes: started many at a time
 
 
 def parser(process: bool = False) -> argparse.ArgumentParser:
@@ -104,6 +108,14 @@ def parser(process: bool = False) -> argparse.ArgumentParser:
     run.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a Rerun recording")
     run.add_argument("--plot", type=Path, metavar="DIR", help="write DIR/<scenario>.png of the trajectories")
     _network_args(run)
+    run.add_argument(
+        "--remote-agents",
+        default="",
+        metavar="A,B",
+        help="do not start these agents: wait for them to join from another host, and print the "
+        "`rasteirinho agents` command to run there (needs --listen-host)",
+    )
+    run.add_argument("--listen-port", type=int, default=None, help="the world's port (default: a free one)")
 
     sc = sub.add_parser(
         "scenarios", help="list built-in scenarios, `scenarios show NAME`, `scenarios generate KIND --seed N`"
@@ -154,6 +166,11 @@ def parser(process: bool = False) -> argparse.ArgumentParser:
         action="store_true",
         help="run each member in-process, --jobs at a time (same trajectory hash as the processes, no Zenoh)",
     )
+    sw.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT|local:N",
+        help="run each member on a Dask cluster's workers (local:N starts N here); see docs/cluster.md",
+    )
 
     if not process:
         from experiments.compare import add_parser as add_compare
@@ -171,6 +188,9 @@ def parser(process: bool = False) -> argparse.ArgumentParser:
     a.add_argument("--connect", required=True, help="the world's Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     a.add_argument("--zenoh-config", help="a Zenoh JSON5 config file to start from")
     a.add_argument("--access", help="this agent's Zenoh user and password, written by `run --secure` (JSON)")
+    from experiments.remote import add_parsers as add_remote
+
+    add_remote(sub)
     return ap
 
 
@@ -238,6 +258,13 @@ def cmd_run(args: argparse.Namespace) -> int:
             "--secure with --zenoh-config cannot start a viewer (it takes one config file); drop one"
         )
     host = args.listen_host or session.LOOPBACK
+    remote = tuple(i for i in args.remote_agents.split(",") if i)
+    ids = [a.id for a in scenario.agents]
+    unknown = [a for a in remote if a not in ids]
+    if unknown:
+        return _fail(f"--remote-agents {','.join(unknown)}: not agents of {scenario.name} ({', '.join(ids)})")
+    if remote and host in (session.LOOPBACK, "localhost"):
+        return _fail("--remote-agents needs --listen-host ADDR: an address the agents' host can reach")
     if host not in (session.LOOPBACK, "localhost"):
         print(
             f"rasteirinho: warning: the world listens on {host}: reachable from other hosts", file=sys.stderr
@@ -252,8 +279,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         viz_args=tuple(viz),
         host=host,
         zenoh_config=args.zenoh_config,
-        secure=args.secure,
+        secure=args.secure is not None,
+        secure_mode=args.secure or "users",
         join_timeout=args.join_timeout,
+        remote_agents=remote,
+        port=args.listen_port,
     )
     t0 = time.monotonic()
     outcome = report.run_with_progress(req, scenario, quiet=args.quiet)
@@ -372,6 +402,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         until_width=args.until_width,
         max_seeds=args.max_seeds,
         local=args.local,
+        scheduler=args.scheduler,
     )
     return run_sweep(spec)
 
@@ -380,6 +411,13 @@ def _compare(args: argparse.Namespace) -> int:
     from experiments.compare import cmd_compare
 
     return cmd_compare(args)
+
+
+def _remote(args: argparse.Namespace) -> int:
+    """``agents`` and ``router``: processes of a run across hosts (experiments/remote.py)."""
+    from experiments.remote import main
+
+    return main(args)
 
 
 def _interrupt(signum: int, frame: object) -> None:
@@ -412,6 +450,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "sweep": cmd_sweep,
         "view": cmd_view,
         "compare": _compare,
+        "agents": _remote,
+        "router": _remote,
     }
     try:
         words = list(sys.argv[1:] if argv is None else argv)

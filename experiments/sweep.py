@@ -7,6 +7,8 @@
   validated before anything runs;
 - each run is one ``launcher.Launch`` in ``DIR/runs/<point>-s<seed>/``, J at a time (threads
   driving subprocesses), or with ``--local`` one ``experiments.local.run_local`` in a pool process;
+  with ``--scheduler tcp://HOST:PORT`` (or ``local:N``) each run, either kind, on a Dask worker
+  (``experiments.cluster``), its files sent back into the same run directory;
 - one row per finished run (status 0 or 1; ``experiments.runs``) goes to ``DIR/runs.csv``,
   appended, flushed and fsynced under a lock, so a crash or Ctrl-C loses no finished row; an
   interrupted run writes nothing; a resumed sweep (same DIR) skips the (point values, seed) pairs
@@ -36,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from comms.osutil import die_with_parent, write_atomic
+from experiments.cluster import ClusterError
 from experiments.grid import Axis, Job, Point, expand, jobs, parse_axes, split_values
 from experiments.runs import (
     AGENT_METRICS,
@@ -78,6 +81,7 @@ class SweepSpec:
     until_width: float | None = None  # add batches of `seeds` seeds while a rate interval is wider
     local: bool = False  # each run in-process (experiments.local: same trajectory hash, no Zenoh)
     max_seeds: int = 0  # the most seeds per point with until_width
+    scheduler: str | None = None  # tcp://HOST:PORT or local:N: each run on a Dask worker
 
 
 class _Runner:
@@ -91,10 +95,19 @@ class _Runner:
         self.inflight: dict[str, Any] = {}  # job name -> launcher.Launch
         self.fraction: dict[str, float] = {}  # job name -> sim time done / duration, while running
         self.runs_file: RunsFile | None = None
+        self.remote = None  # --scheduler: the Dask client every run goes through
+        if spec.scheduler is not None:
+            from experiments import cluster
+
+            self.remote = cluster.connect(spec.scheduler)  # ClusterError: one line, exit 2
         # --local: a fork pool started before any thread (forking a threaded process is unsafe)
         self.pool = (
-            mp.get_context("fork").Pool(spec.jobs, _pool_setup, (die_with_parent(),)) if spec.local else None
+            mp.get_context("fork").Pool(spec.jobs, _pool_setup, (die_with_parent(),))
+            if spec.local and self.remote is None
+            else None
         )
+        # runs in flight: --jobs here; on a cluster every worker thread's worth, queued there
+        self.jobs = spec.jobs if self.remote is None else max(spec.jobs, 2 * self.remote.threads())
 
     def execute(self, job: Job) -> int | None:
         """Run one job (retrying once a run that failed before its first tick, e.g. a port clash);
@@ -118,6 +131,8 @@ class _Runner:
         with contextlib.suppress(FileNotFoundError):
             (out / "result.json").unlink()  # an interrupted earlier attempt's must not be read
         overrides = (*job.point.overrides(self.axes), f"seed={job.seed}")
+        if self.remote is not None:
+            return self._remote(job, out, overrides)
         if self.pool is not None:
             return self._local(out, overrides)
         viz = ("--save", str((out / "run.rrd").resolve())) if self.spec.save_recordings else ()
@@ -168,14 +183,29 @@ class _Runner:
         write_atomic(out / "result.json", json.dumps(result, indent=1).encode())
         return 0, result, timing, ""
 
+    def _remote(self, job: Job, out: Path, overrides: tuple[str, ...]) -> tuple[int, dict | None, dict, str]:
+        """One run on a Dask worker (experiments.cluster), its files written back under ``out``."""
+        from experiments.cluster import RemoteRun
+
+        assert self.remote is not None
+        source = self.spec.source
+        text = Path(source).read_text(encoding="utf-8") if source.endswith(".toml") else None
+        req = RemoteRun(job.name, source, text, overrides, self.spec.local, self.spec.save_recordings,
+                        self.remote.version)  # fmt: skip
+        return self.remote.run(req, out, self.stopping)
+
     def close(self) -> None:
         if self.pool is not None:
             self.pool.terminate()
             self.pool.join()
+        if self.remote is not None:
+            self.remote.close()
 
     def stop(self) -> None:
         if self.pool is not None:
             self.pool.terminate()
+        if self.remote is not None:
+            self.remote.cancel()
         with self._lock:
             self.stopping.set()
             launches = list(self.inflight.values())
@@ -257,7 +287,10 @@ def _sweep(spec: SweepSpec) -> int:
         return _fail(f"{out / 'runs.csv'}: {e}; pass another --out DIR or the same --set keys")
     except OSError as e:
         return _fail(f"{out}: cannot write there ({e.strerror}); pass --out DIR with a writable directory")
-    runner = _Runner(spec, axes, scenarios)
+    try:
+        runner = _Runner(spec, axes, scenarios)
+    except ClusterError as e:  # --scheduler: unreachable, no worker, another version
+        return _fail(str(e))
     try:
         return _batches(spec, axes, points, runs_file, existing, runner)
     finally:
@@ -348,7 +381,7 @@ def _drive(runner: _Runner, todo: Sequence[Job], skipped: int) -> tuple[int, lis
     )  # fmt: skip
     progress = Progress(*columns, console=Console(stderr=True), disable=runner.spec.quiet)
     note = f" ({skipped} already in runs.csv)" if skipped else ""
-    pool = ThreadPoolExecutor(max_workers=runner.spec.jobs, thread_name_prefix="sweep")
+    pool = ThreadPoolExecutor(max_workers=runner.jobs, thread_name_prefix="sweep")
     try:
         with progress:
             n = len(todo)
