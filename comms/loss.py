@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from comms.errors import FieldError
+
 MODELS = ("perfect", "bernoulli", "gilbert-elliott")
 JITTER_DISTS = ("uniform", "normal")
 DRAWS_PER_FATE = 4  # uniforms per fate() call: [chain move, loss, jitter, duplicate]
@@ -71,30 +73,32 @@ class LinkSpec:
         self.validate()
 
     def validate(self) -> None:
-        """Raise ValueError naming the first field that is out of range."""
+        """Raise FieldError (a ValueError) naming the first field that is out of range."""
         if self.model not in MODELS:
-            raise ValueError(f"LinkSpec.model: unknown model {self.model!r}; expected one of {MODELS}")
+            raise FieldError("model", f"unknown model {self.model!r}", f"expected one of {MODELS}", LinkSpec)
         if self.jitter_dist not in JITTER_DISTS:
-            raise ValueError(
-                f"LinkSpec.jitter_dist: unknown distribution {self.jitter_dist!r}; "
-                f"expected one of {JITTER_DISTS}"
+            raise FieldError(
+                "jitter_dist",
+                f"unknown distribution {self.jitter_dist!r}",
+                f"expected one of {JITTER_DISTS}",
+                LinkSpec,
             )
         for f in fields(self):
             if f.name in ("model", "jitter_dist"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ValueError(f"LinkSpec.{f.name}: expected a number, got {value!r}")
+                raise FieldError(f.name, f"expected a number, got {value!r}", owner=LinkSpec)
         for name in _PROBABILITIES:
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
-                raise ValueError(f"LinkSpec.{name}: a probability must be in [0, 1], got {value!r}")
+                raise FieldError(name, f"a probability must be in [0, 1], got {value!r}", owner=LinkSpec)
         for name in ("delay", "jitter"):
             value = getattr(self, name)
             if not 0.0 <= value < math.inf:
-                raise ValueError(f"LinkSpec.{name}: must be finite and >= 0 s, got {value!r}")
+                raise FieldError(name, f"must be finite and >= 0 s, got {value!r}", owner=LinkSpec)
         if not self.range >= 0.0:  # also rejects NaN; inf means unlimited
-            raise ValueError(f"LinkSpec.range: must be >= 0 m (inf = unlimited), got {self.range!r}")
+            raise FieldError("range", f"must be >= 0 m (inf = unlimited), got {self.range!r}", owner=LinkSpec)
 
 
 @dataclass(frozen=True, slots=True)
