@@ -8,11 +8,10 @@ runs.
 from __future__ import annotations
 
 import itertools
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
+from world.overrides import assignment, parse_value
 from world.scenario import ScenarioError
 
 
@@ -25,7 +24,7 @@ class Axis:
         """The values as numbers when all of them are (for a numeric plot axis)."""
         out = []
         for v in self.values:
-            x = _toml_value(v)
+            x = parse_value(v)
             if isinstance(x, bool) or not isinstance(x, int | float):
                 return None
             out.append(float(x))
@@ -49,13 +48,6 @@ class Job:
     @property
     def name(self) -> str:
         return f"{self.point.id}-s{self.seed}"
-
-
-def _toml_value(text: str) -> Any:
-    try:
-        return tomllib.loads("v = " + text)["v"]
-    except tomllib.TOMLDecodeError:
-        return text
 
 
 def split_values(text: str) -> list[str]:
@@ -92,11 +84,11 @@ def parse_axes(sets: Sequence[str], file: str) -> list[Axis]:
     """``KEY=V1,V2,...`` texts -> axes; ScenarioError (one line) for malformed ones."""
     axes: list[Axis] = []
     for text in sets:
-        key, sep, rest = text.partition("=")
-        key = key.strip()
         where = f"--set {text}"
-        if not sep or not key:
+        pair = assignment(text)
+        if pair is None:
             raise ScenarioError(file, where, "expected KEY=V1,V2,...", "e.g. --set comms.pose.loss=0,0.5")
+        key, rest = pair
         if key == "seed":
             raise ScenarioError(file, where, "seeds are swept by --seeds", "use --seeds N --seed-base S")
         if any(a.key == key for a in axes):
