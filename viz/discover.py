@@ -2,9 +2,9 @@
 
 Preferred: one ``Scene`` reply on ``rst/<run>/scene`` with every static shape (mapped or not) and
 the resolved scenario, asked for as soon as the world is up, so the map is drawn before the first
-tick. A world that does not serve it (``comms`` without ``messages.Scene`` / ``Keys.scene``) is
-asked for each agent's ``Config`` instead, once frames name the agents: that map holds the mapped
-shapes only.
+tick. When that reply is not had (the world is not up yet, or gone a moment after a short run),
+each agent's ``Config`` is asked for instead, once frames name the agents: that map holds the
+mapped shapes only.
 """
 
 from __future__ import annotations
@@ -33,16 +33,14 @@ def _reply(z: zenoh.Session, key: str, kind: type) -> object | None:
 
 
 def full_scene(z: zenoh.Session, keys: Keys) -> sc.Scene | None:
-    """The world's ``Scene`` reply, or None when it serves none (or this ``comms`` has none yet)."""
-    kind, key = getattr(messages, "Scene", None), getattr(keys, "scene", None)
-    if kind is None or not isinstance(key, str):
+    """The world's ``Scene`` reply, or None when none (or a malformed one) came in time."""
+    msg = _reply(z, keys.scene, messages.Scene)
+    if not isinstance(msg, messages.Scene):
         return None
-    msg = _reply(z, key, kind)
-    geometry, scenario = getattr(msg, "geometry", None), getattr(msg, "scenario", None)
-    if not isinstance(geometry, dict) or not isinstance(scenario, dict):
+    if not isinstance(msg.geometry, dict) or not isinstance(msg.scenario, dict):
         return None
     try:
-        return sc.from_scene(geometry, scenario)
+        return sc.from_scene(msg.geometry, msg.scenario)
     except (KeyError, TypeError, ValueError, IndexError):
         return None
 

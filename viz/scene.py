@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from comms.shapes import Circle, Polygon
+
 # Tableau-like colours, one per agent in scenario order (RGB 0-255).
 PALETTE: tuple[tuple[int, int, int], ...] = (
     (31, 119, 180),
@@ -32,28 +34,7 @@ PALETTE: tuple[tuple[int, int, int], ...] = (
     (127, 127, 127),
 )
 DEFAULT_MOVER_RADIUS = 0.25  # [m] the scenario default, when the world did not send movers' radii
-CIRCLE_SEGMENTS = 48  # a static circle is drawn as this many-sided polygon
 FOCUS_MARGIN = 2.5  # [m] around the starts and goals, for the 2D view's initial bounds
-
-
-@dataclass(frozen=True)
-class Polygon:
-    points: tuple[tuple[float, float], ...]  # [m]
-    mapped: bool
-    name: str = ""
-
-
-@dataclass(frozen=True)
-class Circle:
-    center: tuple[float, float]  # [m]
-    radius: float  # [m]
-    mapped: bool
-    name: str = ""
-
-    def outline(self, n: int = CIRCLE_SEGMENTS) -> tuple[tuple[float, float], ...]:
-        a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)
-        x, y = self.center
-        return tuple((x + self.radius * math.cos(t), y + self.radius * math.sin(t)) for t in a)
 
 
 @dataclass(frozen=True)

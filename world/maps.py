@@ -20,29 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from comms.shapes import Circle, Polygon, Shape
 from world.scenario import ObstacleSpec, Scenario
 
 WALL = 0.2  # [m] wall thickness
-
-
-@dataclass(frozen=True)
-class Polygon:
-    points: tuple[tuple[float, float], ...]  # counter-clockwise, convex [m]
-    mapped: bool
-    name: str
-    visible_to: tuple[str, ...] | None = None  # camera visibility; None = every camera
-
-
-@dataclass(frozen=True)
-class Circle:
-    center: tuple[float, float]  # [m]
-    radius: float  # [m]
-    mapped: bool
-    name: str
-    visible_to: tuple[str, ...] | None = None
-
-
-Shape = Polygon | Circle
 
 
 @dataclass(frozen=True)
@@ -149,7 +130,7 @@ def empty(size: tuple[float, float]) -> MapGeometry:
 
 def obstacle_shape(o: ObstacleSpec, i: int) -> Shape:
     name = f"obstacle-{i}"
-    vis = getattr(o, "visible_to", None)
+    vis = o.visible_to
     if o.shape == "circle":
         assert o.center is not None and o.radius is not None  # checked by the loader
         return Circle(o.center, o.radius, o.mapped, name, vis)
