@@ -123,11 +123,16 @@ def open_world_session(
 
 
 def as_udp(endpoint: str) -> str:
-    """``tcp/host:port`` -> ``udp/host:port``: where a realtime world takes best-effort traffic."""
+    """Where a realtime world takes best-effort traffic, on the same port number:
+    ``tcp/host:port`` -> ``udp/host:port``, and ``tls/host:port`` -> ``quic/host:port?rel=0``
+    (QUIC datagrams: encrypted, unreliable; Zenoh reports the link ``is_streamed: False``)."""
     proto, sep, rest = endpoint.partition("/")
-    if not sep or proto not in ("tcp", "udp"):
-        raise ValueError(f"{endpoint!r}: a realtime run needs a tcp/HOST:PORT endpoint")
-    return f"udp/{rest}"
+    rest = rest.split("?", 1)[0].split("#", 1)[0]
+    if sep and proto in ("tcp", "udp"):
+        return f"udp/{rest}"
+    if sep and proto in ("tls", "quic"):
+        return f"quic/{rest}?rel=0"
+    raise ValueError(f"{endpoint!r}: a realtime run needs a tcp/HOST:PORT or tls/HOST:PORT endpoint")
 
 
 def links(z: zenoh.Session) -> list[dict[str, Any]]:
@@ -190,10 +195,18 @@ def _allow(rid: str, messages: Sequence[str], flow: str, keys: Sequence[str]) ->
     }
 
 
-def access_control(keys: Keys, agents: Sequence[str]) -> dict[str, Any]:
-    """The world's Zenoh ``access_control`` section: deny by default; agent X (user
-    ``agent-X``) may put only on its own ``cmd``, ``net/*`` and ``telemetry`` keys, subscribe only
-    to its ``sense``, every peer's ``net`` and the run ``state``, query only its ``config``, and
+def _subject(sid: str, by: str) -> dict[str, Any]:
+    """An ACL subject matched by Zenoh user name (``users``) or certificate common name (``certs``)."""
+    if by not in ("users", "certs"):
+        raise ValueError(f"access control by {by!r}: expected 'users' or 'certs'")
+    return {"id": sid, ("usernames" if by == "users" else "cert_common_names"): [sid]}
+
+
+def access_control(keys: Keys, agents: Sequence[str], by: str = "users") -> dict[str, Any]:
+    """The world's Zenoh ``access_control`` section: deny by default; agent X (user, or
+    certificate common name with ``by="certs"``, ``agent-X``) may put only on its own ``cmd``,
+    ``net/*`` and ``telemetry`` keys, subscribe only to its ``sense``, every peer's ``net`` and
+    the run ``state``, query only its ``config``, and
     declare only its own liveliness token; the viewer (user ``viewer``) may only subscribe and
     ask for the static scene (``scene``, or any agent's ``config`` for its map).
     Rules are checked on the world's side of each client's link ("ingress": from the client,
@@ -218,7 +231,7 @@ def access_control(keys: Keys, agents: Sequence[str]) -> dict[str, Any]:
         _allow("viewer-query", ["query"], "ingress", [f"{p}/scene", f"{p}/config/*"]),
         _allow("viewer-reply", ["reply"], "egress", [f"{p}/scene", f"{p}/config/*"]),
     ]
-    subjects: list[dict[str, Any]] = [{"id": "viewer", "usernames": [VIEWER_USER]}]
+    subjects: list[dict[str, Any]] = [_subject(VIEWER_USER, by)]
     policies: list[dict[str, Any]] = [
         {
             "id": "viewer",
@@ -247,7 +260,7 @@ def access_control(keys: Keys, agents: Sequence[str]) -> dict[str, Any]:
             _allow(f"{u}-reply", ["reply"], "egress", [keys.config(a)]),
             _allow(f"{u}-token", ["liveliness_token"], "ingress", [keys.alive("agent", a)]),
         ]
-        subjects.append({"id": u, "usernames": [u]})
+        subjects.append(_subject(u, by))
         mine = [f"{u}-{r}" for r in ("publish", "subscribe", "hear", "query", "reply", "token")]
         policies.append(
             {

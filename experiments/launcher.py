@@ -7,7 +7,13 @@ are still being started prevents the rest from starting (tests/test_faults.py in
 random instants, start-up included).
 
 ``secure`` runs (docs/security.md) get fresh Zenoh credentials per process in ``OUT/.zenoh/``
-(private, removed when the run ends) and the world enforces Zenoh access control.
+(private, removed when the run ends) and the world enforces Zenoh access control: user names
+and passwords (``secure_mode="users"``) or, over mutual TLS, certificates whose common names are
+the ACL's subjects (``"certs"``, ``comms.tls``).
+
+``remote_agents`` are not started here: the world waits for them to join from another host, and
+the launcher prints the ``rasteirinho agents`` command that starts them there
+(docs/multi-host.md).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from typing import Any
 
 from agents import fieldcache
 from comms import session
+from comms.keys import Keys
 from comms.osutil import die_with_parent
 from world import maps
 from world.join import PREFIX
@@ -49,7 +56,10 @@ class RunRequest:
     extra_world_args: tuple[str, ...] = ()
     viz_args: tuple[str, ...] = ()  # when given, a viewer bridge runs with these flags (viz.bridge)
     zenoh_config: Path | None = None  # a Zenoh JSON5 file every process starts from (TLS, say)
-    secure: bool = False  # per-process Zenoh users and the world's access control
+    secure: bool = False  # per-process Zenoh credentials and the world's access control
+    secure_mode: str = "users"  # "users": user/password; "certs": mutual TLS, certificate ACL
+    remote_agents: tuple[str, ...] = ()  # started elsewhere (`rasteirinho agents`), waited for here
+    port: int | None = None  # the world's port; None: a free one
     join_timeout: float | None = None  # [s] for every agent to join; None: the world's default (world.join)
 
 
@@ -70,8 +80,10 @@ class Launch:
 
     def __init__(self, req: RunRequest, scenario: Scenario) -> None:
         self.req, self.scenario = req, scenario
-        self.port = session.free_port(req.host, udp=req.mode == "realtime")
-        self.endpoint = session.endpoint(req.host, self.port)
+        self.port = req.port or session.free_port(req.host, udp=req.mode == "realtime")
+        proto = "tls" if req.secure and req.secure_mode == "certs" else "tcp"
+        self.endpoint = session.endpoint(req.host, self.port, proto)
+        self.remote_command: str = ""  # what to run on the other host (remote_agents)
         self.out = req.out
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self._stopping = threading.Event()
@@ -110,8 +122,11 @@ class Launch:
         ids = [a.id for a in self.scenario.agents]
         common: list[str] = ["--zenoh-config", str(r.zenoh_config)] if r.zenoh_config else []
         access: dict[str, list[str]] = {}
+        unknown = sorted(set(r.remote_agents) - set(ids))
+        if unknown:
+            raise ValueError(f"remote agents {','.join(unknown)}: not agents of this scenario")
         if r.secure:
-            creds = session.write_credentials(self.out / ".zenoh", r.run_id, ids)
+            creds = self._credentials(ids)
             self.credentials = creds
             access = {"world": ["--access", str(creds.world)]}
             access |= {a: ["--access", str(creds.agents[a])] for a in ids}
@@ -146,9 +161,44 @@ class Launch:
             threading.Thread(target=self._relay_bridge, args=(viz,), daemon=True).start()
         world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
         for a in ids:
+            if a in r.remote_agents:
+                continue
             agent = ["agent", "--run", r.run_id, "--id", a, "--connect", self.endpoint]
             self._spawn(f"agent-{a}", cli_command(*agent, *common, *access.get(a, [])))
+        if r.remote_agents:
+            self.remote_command = remote_command(
+                r.run_id, self.endpoint, r.remote_agents, r.zenoh_config, self.credentials
+            )
+            sys.stderr.write(
+                f"rasteirinho: the world waits for agents {','.join(r.remote_agents)} at {self.endpoint}; "
+                f"on their host run:\n  {self.remote_command}\n"
+            )
+            if self.credentials is not None:
+                sys.stderr.write(
+                    f"  (copy {self.credentials.directory}/agent-<id>.json there first, into the directory "
+                    "--credentials names: each agent's own file only)\n"
+                )
+            sys.stderr.flush()
         return world
+
+    def _credentials(self, ids: list[str]) -> session.Credentials:
+        """Fresh per-process credentials in OUT/.zenoh: user/password or certificates."""
+        r, where = self.req, self.out / ".zenoh"
+        if r.secure_mode == "users":
+            return session.write_credentials(where, r.run_id, ids)
+        if r.secure_mode != "certs":
+            raise ValueError(f"secure mode {r.secure_mode!r}: expected 'users' or 'certs'")
+        from comms import tls
+
+        hosts = [r.host, *(["localhost"] if r.host == session.LOOPBACK else [])]
+        acl = session.access_control(Keys(r.run_id), ids, by="certs")
+        files = tls.write_certificates(where, hosts, ids, acl=acl)
+        return session.Credentials(
+            where,
+            files.overlays[tls.WORLD_CN],
+            {a: files.overlays[tls.agent_cn(a)] for a in ids},
+            files.overlays[tls.VIEWER_CN],
+        )
 
     def _relay_bridge(self, viz: subprocess.Popen[bytes]) -> None:
         """Relay the bridge's output; if it dies before the first tick, the world (waiting for
@@ -263,6 +313,22 @@ class Launch:
         if self.credentials is not None:
             shutil.rmtree(self.credentials.directory, ignore_errors=True)
         self._remove_partial()
+
+
+def remote_command(
+    run_id: str,
+    endpoint: str,
+    ids: Sequence[str],
+    zenoh_config: Path | None = None,
+    credentials: session.Credentials | None = None,
+) -> str:
+    """The ``rasteirinho agents`` command line that starts ``ids`` on another host."""
+    words = ["rasteirinho", "agents", "--run", run_id, "--connect", endpoint, "--ids", ",".join(ids)]
+    if zenoh_config is not None:
+        words += ["--zenoh-config", str(zenoh_config)]
+    if credentials is not None:
+        words += ["--credentials", str(credentials.directory)]
+    return " ".join(words)
 
 
 def _describe(status: int) -> str:

@@ -1,0 +1,232 @@
+"""A run across two hosts, made of two network namespaces joined by a veth pair (tests/netns.py):
+the world in one, ``rasteirinho agents`` in the other, real Zenoh over the veth, real packet loss
+from nftables, the link taken down and brought back. Only the namespaces' own addresses are ever
+contacted; every namespace, nftables table and process is removed at the end, also on failure.
+
+Skipped with one line when not root or without ``ip netns`` (nftables: ``make netns-tools``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from netns import AGENTS_ADDR, WORLD_ADDR, Pair, unavailable
+from scipy.stats import binom
+from support import rasteirinho
+
+PY = [sys.executable, "-m", "experiments.cli"]
+PORT = 17447  # the world's port inside its namespace (nothing else listens there)
+COMMAND = re.compile(r"on their host run:\n\s+(rasteirinho agents .+)\n")
+
+
+def _skip(need_nft: bool = False) -> None:
+    why = unavailable(need_nft)
+    if why is not None:
+        pytest.skip(why)
+
+
+@pytest.fixture
+def pair() -> Iterator[Pair]:
+    _skip()
+    with Pair() as p:
+        yield p
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """t3's trajectory hash from an ordinary single-host run."""
+    _skip()
+    r = rasteirinho("run", "t3", "--quiet", out=tmp_path_factory.mktemp("single"))
+    assert r.status == 0 and r.result is not None, r.stderr
+    return str(r.result["trajectory_sha256"])
+
+
+def _agents_command(log: Path, world: subprocess.Popen[bytes], timeout: float = 60.0) -> list[str]:
+    """The ``rasteirinho agents`` command the world's launcher printed, as argv for this tree."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        m = COMMAND.search(log.read_text(errors="replace"))
+        if m:
+            words = shlex.split(m.group(1))
+            assert words[:2] == ["rasteirinho", "agents"]
+            return [*PY, *words[1:]]
+        assert world.poll() is None, log.read_text(errors="replace")
+        time.sleep(0.05)
+    raise AssertionError(f"no agents command within {timeout} s: {log.read_text(errors='replace')}")
+
+
+def _wait(p: subprocess.Popen[bytes], timeout: float, log: Path) -> int:
+    try:
+        return p.wait(timeout)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"still running after {timeout} s: {log.read_text(errors='replace')}") from None
+
+
+def _result(out: Path) -> dict[str, Any]:
+    return json.loads((out / "result.json").read_text())
+
+
+def _nothing_left(pair: Pair) -> None:
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline and (pair.pids_in(pair.world) or pair.pids_in(pair.agents)):
+        time.sleep(0.05)
+    assert pair.pids_in(pair.world) == [] and pair.pids_in(pair.agents) == []
+
+
+def _start(
+    pair: Pair, tmp: Path, world_args: list[str], agents_extra: tuple[str, ...] = ()
+) -> tuple[subprocess.Popen[bytes], subprocess.Popen[bytes], list[str]]:
+    wlog, alog = tmp / "world-side.log", tmp / "agents-side.log"
+    run = [*PY, "run", *world_args, "--quiet", "--out", str(tmp / "w")]
+    run += ["--listen-host", WORLD_ADDR, "--listen-port", str(PORT)]
+    world = pair.popen(pair.world, run, wlog)
+    cmd = _agents_command(wlog, world)
+    agents = pair.popen(pair.agents, [*cmd, "--out", str(tmp / "a"), *agents_extra], alog)
+    return world, agents, cmd
+
+
+def test_lockstep_across_namespaces_over_tcp_gives_the_single_host_hash(
+    pair: Pair, reference: str, tmp_path: Path
+) -> None:
+    world, agents, cmd = _start(pair, tmp_path, ["t3", "--remote-agents", "a,b"])
+    assert f"--connect tcp/{WORLD_ADDR}:{PORT}" in " ".join(cmd) and "--ids a,b" in " ".join(cmd)
+    assert _wait(world, 120, tmp_path / "world-side.log") == 0
+    assert _wait(agents, 10, tmp_path / "agents-side.log") == 0
+    res = _result(tmp_path / "w")
+    assert res["completed"] and res["events"] == [] and res["late_commands"] == 0
+    assert res["trajectory_sha256"] == reference
+    _nothing_left(pair)
+
+
+def _udp_links_up(pair: Pair, n: int, timeout: float = 60.0) -> None:
+    """Wait until ``n`` UDP sockets in the agents' namespace talk to the world's port."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        out = pair.run(pair.agents, ["ss", "-uan"]).stdout
+        if out.count(f"{WORLD_ADDR}:{PORT}") >= n:
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"fewer than {n} UDP links to the world within {timeout} s")
+
+
+def _counter(listing: str, name: str) -> int:
+    for item in json.loads(listing)["nftables"]:
+        c = item.get("counter")
+        if c and c.get("name") == name:
+            return int(c["packets"])
+    raise AssertionError(f"no counter {name}")
+
+
+@pytest.mark.parametrize("percent", [10, 30])
+def test_realtime_udp_loss_from_nftables_is_what_the_transport_counts(
+    pair: Pair, tmp_path: Path, percent: int
+) -> None:
+    """The world's UDP datagrams to the agents are dropped at random on the agents' input hook:
+    each link's lost fraction (the inbox's sequence gaps over what was sent) must lie in the 99.9%
+    binomial interval around the fraction nftables' counters say it dropped."""
+    _skip(need_nft=True)
+    table = "rstloss"
+    match = f"ip saddr {WORLD_ADDR} udp sport {PORT}"
+    pair.nft(
+        pair.agents,
+        table,
+        f"table inet {table} {{\n counter seen {{}}\n counter dropped {{}}\n"
+        f" chain input {{ type filter hook input priority 0; policy accept;\n"
+        f"  {match} counter name seen\n }}\n}}\n",
+    )
+    world, agents, _ = _start(
+        pair,
+        tmp_path,
+        ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "24"],
+    )
+    _udp_links_up(pair, 2)
+    time.sleep(1.0)  # the UDP sessions' handshakes are long done: lose only peer traffic from now on
+    pair.nft(
+        pair.agents,
+        table,
+        f"add rule inet {table} input {match} numgen random mod 100 < {percent} counter name dropped drop\n",
+    )
+    assert _wait(world, 120, tmp_path / "world-side.log") == 0
+    assert _wait(agents, 10, tmp_path / "agents-side.log") == 0
+    listing = pair.nft_json(pair.agents, table)
+    seen, dropped = _counter(listing, "seen"), _counter(listing, "dropped")
+    p = dropped / seen
+    res = _result(tmp_path / "w")
+    print(f"\nnft {percent}%: {dropped}/{seen} datagrams dropped ({p:.3f})")
+    for me, peer in (("a", "b"), ("b", "a")):
+        net = res["agents"][me]["net"]
+        assert all(link["dst"].startswith("udp/") for link in net["transport"]["links"])
+        lost = int(net["transport"]["lost"][peer])
+        heard = sum(topic["received"] for topic in net["links"][peer].values())
+        n = lost + heard
+        lo, hi = binom.ppf(0.0005, n, p), binom.ppf(0.9995, n, p)
+        print(f"  link {peer}->{me}: lost {lost}/{n} ({lost / n:.3f}), interval [{lo:g}, {hi:g}]")
+        assert n > 150
+        assert lo <= lost <= hi, (me, peer, lost, n, p)
+    _nothing_left(pair)
+
+
+def _lease_config(tmp: Path, lease_ms: int) -> Path:
+    """A Zenoh config with a short link lease: a silent peer is dropped after ``lease_ms``."""
+    path = tmp / "lease.json5"
+    path.write_text(json.dumps({"transport": {"link": {"tx": {"lease": lease_ms, "keep_alive": 4}}}}))
+    return path
+
+
+def test_link_down_for_5_s_marks_the_remote_agent_stalled_then_crashed_and_it_rejoins(
+    pair: Pair, tmp_path: Path
+) -> None:
+    """Realtime t3 with agent b on the other host; the veth goes down for 5 s mid-run. With a 2 s
+    lease the world marks b stalled, then crashed; b's supervisor starts it again, it reconnects
+    when the link is back and rejoins; the run completes and nothing is left on either side."""
+    lease = _lease_config(tmp_path, 2000)
+    args = ["t3", "--remote-agents", "b", "--mode", "realtime", "--speed", "2", "--duration", "40"]
+    world, agents, cmd = _start(pair, tmp_path, [*args, "--zenoh-config", str(lease)])
+    assert f"--zenoh-config {lease}" in " ".join(cmd)
+    _udp_links_up(pair, 1)
+    time.sleep(2.0)
+    pair.link(up=False)
+    time.sleep(5.0)
+    pair.link(up=True)
+    assert _wait(world, 120, tmp_path / "world-side.log") == 0
+    assert _wait(agents, 15, tmp_path / "agents-side.log") == 0
+    res = _result(tmp_path / "w")
+    kinds = [e["kind"] for e in res["events"] if e["agent"] == "b"]
+    assert kinds[:3] == ["stalled", "crashed", "rejoined"], res["events"]
+    assert not any(e["agent"] == "a" and e["kind"] == "crashed" for e in res["events"])
+    assert res["completed"] and set(res["agents"]) == {"a", "b"}
+    assert res["agents"]["b"]["crashed_at"] is not None
+    assert "agent b exited with status 1; starting it again" in (tmp_path / "agents-side.log").read_text()
+    _nothing_left(pair)
+
+
+def test_agents_supervisor_ctrl_c_leaves_no_process(pair: Pair, tmp_path: Path) -> None:
+    """SIGINT to ``rasteirinho agents`` while its agents wait for a world that is not there:
+    exit 130, every agent gone."""
+    log = tmp_path / "agents-side.log"
+    cmd = [*PY, "agents", "--run", "r1", "--connect", f"tcp/{WORLD_ADDR}:{PORT}", "--ids", "a,b,c"]
+    agents = pair.popen(pair.agents, [*cmd, "--out", str(tmp_path / "a")], log)
+    deadline = time.monotonic() + 30
+    while len(pair.pids_in(pair.agents)) < 4 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert len(pair.pids_in(pair.agents)) == 4  # the supervisor and one process per agent
+    time.sleep(0.5)
+    agents.send_signal(2)
+    assert _wait(agents, 10, log) == 130
+    _nothing_left(pair)
+
+
+def test_remote_agents_must_be_scenario_agents_and_need_a_reachable_address(tmp_path: Path) -> None:
+    r = rasteirinho("run", "t3", "--remote-agents", "a,z", "--listen-host", AGENTS_ADDR, out=tmp_path)
+    assert r.status == 2 and "--remote-agents z: not agents of t3 (a, b)" in r.stderr
+    r = rasteirinho("run", "t3", "--remote-agents", "a", out=tmp_path)
+    assert r.status == 2 and "--remote-agents needs --listen-host ADDR" in r.stderr
