@@ -202,7 +202,22 @@ def _subject(sid: str, by: str) -> dict[str, Any]:
     return {"id": sid, ("usernames" if by == "users" else "cert_common_names"): [sid]}
 
 
-def access_control(keys: Keys, agents: Sequence[str], by: str = "users") -> dict[str, Any]:
+ALL_MESSAGES = (
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+)
+
+
+def access_control(
+    keys: Keys, agents: Sequence[str], by: str = "users", trusted: Sequence[str] = ()
+) -> dict[str, Any]:
     """The world's Zenoh ``access_control`` section: deny by default; agent X (user, or
     certificate common name with ``by="certs"``, ``agent-X``) may put only on its own ``cmd``,
     ``net/*`` and ``telemetry`` keys, subscribe only to its ``sense``, every peer's ``net`` and
@@ -210,7 +225,10 @@ def access_control(keys: Keys, agents: Sequence[str], by: str = "users") -> dict
     declare only its own liveliness token; the viewer (user ``viewer``) may only subscribe and
     ask for the static scene (``scene``, or any agent's ``config`` for its map).
     Rules are checked on the world's side of each client's link ("ingress": from the client,
-    "egress": to it), so a refused message never reaches the world or any other agent."""
+    "egress": to it), so a refused message never reaches the world or any other agent.
+    ``trusted`` subjects (certificate common names: the world, a router) may do anything under the
+    run's prefix: a router enforces the per-agent rules where its agents connect, and the world
+    then trusts the router (docs/multi-host.md)."""
     p = keys.prefix
     declarations = ["declare_subscriber", "declare_queryable", "liveliness_token"]
     rules = [
@@ -269,6 +287,14 @@ def access_control(keys: Keys, agents: Sequence[str], by: str = "users") -> dict
                 "rules": ["see-declarations", "watch-world", "hear-state", "get-state", *mine],
             }
         )
+    for t in trusted:
+        rid = f"trusted-{t}"
+        rules += [
+            _allow(f"{rid}-in", ALL_MESSAGES, "ingress", [f"{p}/**"]),
+            _allow(f"{rid}-out", ALL_MESSAGES, "egress", [f"{p}/**"]),
+        ]
+        subjects.append({**_subject(t, by), "id": rid})
+        policies.append({"id": rid, "subjects": [rid], "rules": [f"{rid}-in", f"{rid}-out"]})
     return {
         "enabled": True,
         "default_permission": "deny",

@@ -174,50 +174,61 @@ def write_certificates(
     directory: Path,
     hosts: Sequence[str],
     agents: Sequence[str],
-    extra: Sequence[str] = (VIEWER_CN,),
-    acl: dict[str, Any] | None = None,
-    listeners: Sequence[str] = (WORLD_CN,),
+    extra: Sequence[str] = (VIEWER_CN, ROUTER_CN),
+    acls: dict[str, dict[str, Any]] | None = None,
+    serves: dict[str, Sequence[str]] | None = None,
 ) -> CertFiles:
-    """A fresh CA and a certificate per process in ``directory`` (mode 0700, files 0600): the
-    world (and each name in ``listeners``) serves for ``hosts``; ``acl``, when given, is laid
-    into the world's overlay as its ``access_control`` section."""
+    """A fresh CA and a certificate per process in ``directory`` (mode 0700, files 0600). The
+    world serves for ``hosts``; a router for the loopback (its agents reach it there) and
+    ``hosts``; ``serves`` overrides which common names listen and for which hosts. ``acls`` maps a
+    common name to the ``access_control`` section laid into its overlay."""
     directory.mkdir(parents=True, exist_ok=True)
     os.chmod(directory, 0o700)
     ca = new_authority()
     ca_path = directory / "ca.pem"
     _write_private(ca_path, ca.pem)
+    if serves is None:
+        serves = {WORLD_CN: list(hosts), ROUTER_CN: ["localhost", "127.0.0.1", *hosts]}
     names = [WORLD_CN, *(agent_cn(a) for a in agents), *extra]
     overlays = {}
     for cn in names:
-        listens = cn in listeners
-        me = issue(ca, cn, hosts if listens else ())
+        listens = cn in serves
+        me = issue(ca, cn, serves.get(cn, ()))
         tree = tls_overlay(ca, me, listens)
-        if cn == WORLD_CN and acl is not None:
-            tree["access_control"] = acl
+        if acls and cn in acls:
+            tree["access_control"] = acls[cn]
         overlays[cn] = directory / f"{cn}.json"
         _write_private(overlays[cn], json.dumps(tree, indent=1).encode())
     return CertFiles(directory, ca_path, overlays)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m comms.tls DIR --hosts world.lab,10.0.0.5 --ids a,b --run lab1``."""
+def run_acls(run: str, agents: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """The world's and the router's ACLs for one run, by certificate common name: each enforces
+    the per-agent rules on the links where agents reach it; the world trusts the router (whose
+    own ACL did the checking) and the router trusts the world."""
     from comms.keys import Keys
     from comms.session import access_control
 
+    keys = Keys(run)
+    return {
+        WORLD_CN: access_control(keys, agents, by="certs", trusted=(ROUTER_CN,)),
+        ROUTER_CN: access_control(keys, agents, by="certs", trusted=(WORLD_CN,)),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m comms.tls DIR --hosts world.lab,10.0.0.5 --ids a,b --run lab1``."""
     ap = argparse.ArgumentParser(prog="python -m comms.tls", description=__doc__.split("\n\n")[0])
     ap.add_argument("directory", type=Path)
     ap.add_argument(
         "--hosts", required=True, help="the world's (and router's) DNS names or IPs, comma-separated"
     )
     ap.add_argument("--ids", required=True, help="agent ids, comma-separated")
-    ap.add_argument("--run", help="with a run id, the world's overlay carries the certificate ACL")
-    ap.add_argument("--router", action="store_true", help="also a certificate for `rasteirinho router`")
+    ap.add_argument("--run", help="with a run id, the world's and router's overlays carry the ACL")
     args = ap.parse_args(argv)
     ids = [i for i in args.ids.split(",") if i]
-    acl = access_control(Keys(args.run), ids, by="certs") if args.run else None
-    extra = [VIEWER_CN, *([ROUTER_CN] if args.router else [])]
-    listeners = [WORLD_CN, *([ROUTER_CN] if args.router else [])]
-    files = write_certificates(args.directory, args.hosts.split(","), ids, extra, acl, listeners)
+    acls = run_acls(args.run, ids) if args.run else None
+    files = write_certificates(args.directory, args.hosts.split(","), ids, acls=acls)
     for cn, path in files.overlays.items():
         print(f"{cn}: {path}")
     return 0

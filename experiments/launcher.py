@@ -35,7 +35,6 @@ from typing import Any
 
 from agents import fieldcache
 from comms import session
-from comms.keys import Keys
 from comms.osutil import die_with_parent
 from world import maps
 from world.join import PREFIX
@@ -191,8 +190,7 @@ class Launch:
         from comms import tls
 
         hosts = [r.host, *(["localhost"] if r.host == session.LOOPBACK else [])]
-        acl = session.access_control(Keys(r.run_id), ids, by="certs")
-        files = tls.write_certificates(where, hosts, ids, acl=acl)
+        files = tls.write_certificates(where, hosts, ids, acls=tls.run_acls(r.run_id, ids))
         return session.Credentials(
             where,
             files.overlays[tls.WORLD_CN],

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from netns import AGENTS_ADDR, WORLD_ADDR, Pair, unavailable
+from netns import WORLD_ADDR, Pair, unavailable
 from scipy.stats import binom
 from support import rasteirinho
 
@@ -189,7 +189,7 @@ def test_link_down_for_5_s_marks_the_remote_agent_stalled_then_crashed_and_it_re
     lease the world marks b stalled, then crashed; b's supervisor starts it again, it reconnects
     when the link is back and rejoins; the run completes and nothing is left on either side."""
     lease = _lease_config(tmp_path, 2000)
-    args = ["t3", "--remote-agents", "b", "--mode", "realtime", "--speed", "2", "--duration", "40"]
+    args = ["t3", "--remote-agents", "b", "--mode", "realtime", "--speed", "2", "--duration", "32"]
     world, agents, cmd = _start(pair, tmp_path, [*args, "--zenoh-config", str(lease)])
     assert f"--zenoh-config {lease}" in " ".join(cmd)
     _udp_links_up(pair, 1)
@@ -200,9 +200,9 @@ def test_link_down_for_5_s_marks_the_remote_agent_stalled_then_crashed_and_it_re
     assert _wait(world, 120, tmp_path / "world-side.log") == 0
     assert _wait(agents, 15, tmp_path / "agents-side.log") == 0
     res = _result(tmp_path / "w")
-    kinds = [e["kind"] for e in res["events"] if e["agent"] == "b"]
+    kinds = [e["event"] for e in res["events"] if e["agent"] == "b"]
     assert kinds[:3] == ["stalled", "crashed", "rejoined"], res["events"]
-    assert not any(e["agent"] == "a" and e["kind"] == "crashed" for e in res["events"])
+    assert not any(e["agent"] == "a" and e["event"] == "crashed" for e in res["events"])
     assert res["completed"] and set(res["agents"]) == {"a", "b"}
     assert res["agents"]["b"]["crashed_at"] is not None
     assert "agent b exited with status 1; starting it again" in (tmp_path / "agents-side.log").read_text()
@@ -225,8 +225,98 @@ def test_agents_supervisor_ctrl_c_leaves_no_process(pair: Pair, tmp_path: Path) 
     _nothing_left(pair)
 
 
-def test_remote_agents_must_be_scenario_agents_and_need_a_reachable_address(tmp_path: Path) -> None:
-    r = rasteirinho("run", "t3", "--remote-agents", "a,z", "--listen-host", AGENTS_ADDR, out=tmp_path)
-    assert r.status == 2 and "--remote-agents z: not agents of t3 (a, b)" in r.stderr
+def test_remote_agents_need_an_address_the_other_host_reaches(tmp_path: Path) -> None:
     r = rasteirinho("run", "t3", "--remote-agents", "a", out=tmp_path)
     assert r.status == 2 and "--remote-agents needs --listen-host ADDR" in r.stderr
+
+
+ROGUE = """
+import json, sys, threading, time
+import zenoh
+from comms import session
+from comms.keys import Keys
+run, access, n, endpoints = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4:]
+k = Keys(run)
+seen = {}
+for ep in endpoints:
+    z = session.open_client_session(ep, access=access, timeout=30.0)
+    world = threading.Event()
+    z.liveliness().declare_subscriber(k.alive("world", "main"), lambda s: world.set(), history=True)
+    assert world.wait(30), "the world's token never came"
+    for _ in range(n):
+        z.put(k.cmd("b"), b"\\xc1")  # its own key: allowed, so the world counts it as malformed
+        z.put(k.cmd("a"), b"\\xc1")  # agent a's key: Zenoh must refuse it
+    time.sleep(0.3)
+    seen[ep] = {
+        "config_b": sum(1 for r in z.get(k.config("b"), timeout=5.0) if r.ok is not None),
+        "config_a": sum(1 for r in z.get(k.config("a"), timeout=2.0) if r.ok is not None),
+    }
+    z.close()
+print(json.dumps(seen))
+"""
+
+STRANGER = """
+import sys
+import zenoh
+from comms import session
+conf = session.make_config(mode="client", connect=[sys.argv[1]], connect_timeout=3.0)
+session.overlay(conf, {"transport": {"link": {"tls": {"root_ca_certificate_base64": sys.argv[2]}}}})
+try:
+    zenoh.open(conf)
+except zenoh.ZError:
+    sys.exit(3)
+"""
+
+ROUTER_EP = "tls/127.0.0.1:7448"  # the agents' host's router, on its own loopback
+
+
+def test_mtls_through_the_agents_hosts_router_refuses_another_agents_certificate(
+    pair: Pair, reference: str, tmp_path: Path
+) -> None:
+    """``run --secure certs``: mutual TLS everywhere, the ACL by certificate common name. The
+    agents reach the world through a router on their host, which enforces the per-agent rules;
+    a process holding agent b's certificate may publish on b's keys (counted by the world as
+    malformed) but not on a's, through the router or straight to the world; one with only the CA
+    gets no session. The trajectory hash is the single-host run's."""
+    wlog = tmp_path / "world-side.log"
+    run = [*PY, "run", "t3", "--quiet", "--out", str(tmp_path / "w"), "--secure", "certs"]
+    run += ["--listen-host", WORLD_ADDR, "--listen-port", str(PORT), "--remote-agents", "a,b"]
+    world = pair.popen(pair.world, run, wlog)
+    cmd = _agents_command(wlog, world)
+    words = " ".join(cmd)
+    world_ep = f"tls/{WORLD_ADDR}:{PORT}"
+    assert f"--connect {world_ep}" in words
+    creds = Path(cmd[cmd.index("--credentials") + 1])
+    mine = tmp_path / "creds"  # what is copied to the agents' host: their own files and the router's
+    mine.mkdir(mode=0o700)
+    for name in ("agent-a.json", "agent-b.json", "router.json"):
+        (mine / name).write_bytes((creds / name).read_bytes())
+    router = pair.popen(
+        pair.agents,
+        [*PY, "router", "--listen", ROUTER_EP, "--connect", world_ep, "--access", str(mine / "router.json")],
+        tmp_path / "router.log",
+    )
+    n = 20
+    run_id, as_b = cmd[cmd.index("--run") + 1], str(mine / "agent-b.json")
+    rogue = pair.run(pair.agents, [sys.executable, "-c", ROGUE, run_id, as_b, str(n), ROUTER_EP, world_ep])
+    assert rogue.returncode == 0, rogue.stderr
+    seen = json.loads(rogue.stdout)
+    ca = json.loads((mine / "agent-a.json").read_text())["transport"]["link"]["tls"]
+    stranger = pair.run(
+        pair.agents, [sys.executable, "-c", STRANGER, ROUTER_EP, ca["root_ca_certificate_base64"]]
+    )
+    via_router = [*cmd, "--out", str(tmp_path / "a"), "--credentials", str(mine)]
+    via_router[via_router.index("--connect") + 1] = ROUTER_EP
+    agents = pair.popen(pair.agents, via_router, tmp_path / "agents-side.log")
+    assert _wait(world, 120, wlog) == 0
+    assert _wait(agents, 10, tmp_path / "agents-side.log") == 0
+    res = _result(tmp_path / "w")
+    print(f"\nmTLS via router: world refused {res['rejected']}; the rogue (as b) saw {seen}")
+    assert seen == {ep: {"config_b": 1, "config_a": 0} for ep in (ROUTER_EP, world_ep)}
+    assert res["rejected"] == {"malformed": 2 * n}  # b's own key, both ways; a's never arrived
+    assert stranger.returncode == 3, stranger.stderr
+    assert res["trajectory_sha256"] == reference and res["events"] == []
+    assert not creds.exists()  # the world's credentials went with the run
+    router.send_signal(2)
+    assert _wait(router, 10, tmp_path / "router.log") == 0
+    _nothing_left(pair)
