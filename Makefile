@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 SCENARIO ?= t3
 ARGS ?=
 
-.PHONY: run test test-fast setup lint bench clean browser
+.PHONY: run test test-fast setup lint bench clean browser netns-tools
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -36,6 +36,13 @@ browser:
 	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null) || \
 	  echo "chromium not installed: the web viewer test will be skipped"; }
+
+# nftables for the namespace tests' packet loss (tests/test_netns.py; Debian's package; needs root, else
+# those tests say why they skip)
+netns-tools:
+	@command -v nft >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nftables >/dev/null) || \
+	  echo "nftables not installed: the namespace loss tests will be skipped"; }
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
