@@ -177,6 +177,12 @@ class Launch:
                     f"  (copy {self.credentials.directory}/agent-<id>.json there first, into the directory "
                     "--credentials names: each agent's own file only)\n"
                 )
+            if r.secure and r.secure_mode == "certs":
+                sys.stderr.write(
+                    "  or through a router on that host (copy router.json too): rasteirinho router --listen "
+                    f"tls/127.0.0.1:7448 --connect {self.endpoint} --access DIR/router.json, "
+                    "and the agents with --connect tls/127.0.0.1:7448\n"
+                )
             sys.stderr.flush()
         return world
 

@@ -320,3 +320,26 @@ def test_mtls_through_the_agents_hosts_router_refuses_another_agents_certificate
     router.send_signal(2)
     assert _wait(router, 10, tmp_path / "router.log") == 0
     _nothing_left(pair)
+
+
+def test_killing_the_agents_supervisor_marks_every_remote_agent_crashed_at_once(
+    pair: Pair, tmp_path: Path
+) -> None:
+    """SIGKILL to ``rasteirinho agents`` mid-run (realtime): its agents die with it (parent-death
+    signal), the kernel closes their links, and the world marks each crashed from its vanished
+    token, before the hold limit could mark it stalled (the delay is printed, not asserted)."""
+    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--duration", "30"]
+    world, agents, _ = _start(pair, tmp_path, args)
+    _udp_links_up(pair, 2)
+    time.sleep(1.0)
+    killed = time.time()
+    agents.kill()
+    assert _wait(world, 60, tmp_path / "world-side.log") == 0  # every agent crashed: the run ends
+    res = _result(tmp_path / "w")
+    crashed = {e["agent"]: e["wall"] for e in res["events"] if e["event"] == "crashed"}
+    print(f"\nsupervisor killed: crashed after { ({a: round(w - killed, 3) for a, w in crashed.items()}) } s")
+    assert set(crashed) == {"a", "b"}
+    # seen through the liveliness tokens (the kernel closed the links), not the hold limit's
+    # watchdog: no agent was stalled first
+    assert [e for e in res["events"] if e["event"] == "stalled"] == []
+    _nothing_left(pair)
