@@ -148,6 +148,12 @@ def _processes(source: str, req: RemoteRun, out: Path) -> tuple[int, dict[str, A
     return outcome.status, outcome.result, timing, outcome.message
 
 
+def running(dask_worker: Any) -> list[str]:
+    """For ``client.run(running)``: the names of the runs this worker is executing now (a
+    task's key is ``<run name>-<ns>``)."""
+    return [str(ts.key).rsplit("-", 1)[0] for ts in dask_worker.state.executing]
+
+
 class Remote:
     """The sweep's side: a Dask client (and the LocalCluster of ``local:N``)."""
 
@@ -215,9 +221,12 @@ def connect(scheduler: str, wait: float = WAIT_FOR_WORKERS) -> Remote:
             n = 0
         if n < 1:
             raise ClusterError(f"--scheduler {scheduler}: local:N needs N >= 1 workers, e.g. local:2")
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
-        )
+        try:
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, host="127.0.0.1"
+            )
+        except (OSError, RuntimeError, TimeoutError) as e:
+            raise ClusterError(f"--scheduler {scheduler}: the local Dask cluster did not start: {e}") from e
         address = cluster.scheduler_address
     elif "://" in scheduler:
         address = scheduler
