@@ -343,3 +343,20 @@ def test_killing_the_agents_supervisor_marks_every_remote_agent_crashed_at_once(
     # watchdog: no agent was stalled first
     assert [e for e in res["events"] if e["event"] == "stalled"] == []
     _nothing_left(pair)
+
+
+def test_realtime_over_mtls_carries_peer_traffic_in_quic_datagrams(pair: Pair, tmp_path: Path) -> None:
+    """``--secure certs --mode realtime``: the world listens on TLS and on QUIC on the same port;
+    every agent's peer traffic goes over ``quic/...?rel=0``, best effort and encrypted."""
+    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "10"]
+    world, agents, _ = _start(pair, tmp_path, [*args, "--secure", "certs"])
+    assert _wait(world, 60, tmp_path / "world-side.log") == 0
+    assert _wait(agents, 10, tmp_path / "agents-side.log") == 0
+    res = _result(tmp_path / "w")
+    assert res["completed"] and res["rejected"] == {}
+    for me, peer in (("a", "b"), ("b", "a")):
+        net = res["agents"][me]["net"]
+        quic = {"dst": f"quic/{WORLD_ADDR}:{PORT}?rel=0", "reliability": "BestEffort"}
+        assert net["transport"]["links"] == [quic]
+        assert sum(topic["received"] for topic in net["links"][peer].values()) > 50
+    _nothing_left(pair)
