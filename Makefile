@@ -19,7 +19,7 @@ setup: $(STAMP)
 run: $(STAMP)
 	$(BIN)/rasteirinho run $(SCENARIO) $(ARGS)
 
-test: $(STAMP) browser
+test: $(STAMP) browser netns-tools
 	$(BIN)/ruff check .
 	$(BIN)/pytest -q
 
