@@ -1,17 +1,19 @@
 """Scaling to swarms: a join timeout is one line naming who never came (world and launcher, real
 processes), the join wait grows with N, and a 30-agent swarm (bench/swarm.py) is reproducible:
-the same hash twice in-process, and the same hash again over 30 real agent processes. Never
+the same hash twice in-process, and the same hash again over 30 real agent processes; 100 agent
+processes start, run 50 ticks and stop, leaving a complete result.json and no process. Never
 timed: nothing here asserts on wall time."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 import msgpack
 import numpy as np
 import pytest
-from harness import ROOT, cli, popen
+from harness import ROOT, cli, descendants, popen, wait_gone
 from support import rasteirinho
 
 from comms import messages, session
@@ -232,3 +234,46 @@ def test_compact_ledger_is_in_ledger_fields_order() -> None:
         f"{s}/{t}": tuple(getattr(c, f) for f in loss.LEDGER_FIELDS) for (s, t), c in ledger._counts.items()
     }
     assert loss.compact(ledger) == want and list(loss.compact(ledger)) == sorted(want)
+
+
+def test_100_agents_as_100_processes_run_50_ticks_and_leave_nothing(tmp_path: Path) -> None:
+    """The launcher of ``rasteirinho run`` with the 100-robot swarm (a world and 100 agent
+    processes) for 5 s of simulated time: it starts, every agent drives each of the 50 ticks, it
+    ends with status 0 and every agent's exit status 0, result.json is complete (every agent's
+    metrics and a link counter for every peer), and no process it started is left."""
+    from experiments.runs import AGENT_METRICS
+
+    n, ids = 100, [f"r{i:03d}" for i in range(100)]
+    path = swarm.write(n, tmp_path / "swarm100.toml", duration=5.0)
+    out = tmp_path / "out"
+    # the world's lockstep wait raised from 2 s to 120 s per tick: on a loaded 2-core machine 100
+    # agents' first ticks can take longer than 2 s, and they would be counted late (this test is
+    # about starting, running and stopping, not speed)
+    req = launcher.RunRequest(source=str(path), out=out, extra_world_args=("--lockstep-timeout", "120"))
+    launch = launcher.Launch(req, load_scenario(str(path)))
+    seen: set[int] = set()
+
+    def on_progress(t: float) -> None:  # the world ticks: every process it and the agents started
+        if not seen:
+            for p in list(launch.procs.values()):
+                seen.add(p.pid)
+                seen.update(descendants(p.pid))
+
+    try:
+        launch.start()
+        outcome = launch.watch(on_progress)
+        left = wait_gone(sorted(seen), 5.0)
+    finally:
+        launch.kill_all()
+        launch.cleanup()
+    assert outcome.status == 0 and outcome.message == "", outcome.message
+    assert len(seen) >= n + 1 and left == []
+    assert sorted(p.returncode for p in outcome.processes) == [0] * (n + 1)
+    result = json.loads((out / "result.json").read_text())
+    assert result["completed"] and result["ticks"] == 50 and result["late_commands"] == 0
+    assert result["commands"] == dict.fromkeys(ids, 50)
+    assert sorted(result["agents"]) == ids
+    for aid, m in result["agents"].items():
+        assert set(AGENT_METRICS) <= set(m), aid
+        assert len(m["net"]["links"]) == n - 1, aid  # a counter for every peer
+    assert len(result["trajectory_sha256"]) == 64
