@@ -14,9 +14,10 @@ processes over Zenoh in lockstep, ``bench/scale.py``'s measurement) and in-proce
 
 Each measurement is a fresh child process; per N the three run in turn (the order rotating
 between rounds), so the ratios (ours ticks/s / IR-SIM steps/s) compare figures taken moments
-apart on the same machine. Only the stepping is timed: IR-SIM's ``env.step()`` loop, the world's
-lockstep loop (join and start-up excluded, as in ``result.json``'s ``wall_time``), the
-in-process runner from its first tick to its last.
+apart on the same machine. Only the stepping is timed: IR-SIM's ``env.step()`` loop; the world's
+lockstep loop (its sensing, its wait for every agent's command, its physics, per tick, from
+``result.json``'s ``timing``: no start-up, join or shutdown); the in-process runner from its
+first tick to its last.
 """
 
 from __future__ import annotations
@@ -161,7 +162,8 @@ def measure(kind: str, n: int, toml: Path, duration: float) -> Measured:
         import scale
 
         f = scale.measure(ROOT, toml, n)
-        return Measured(kind, n, f.ticks, f.ticks_per_s, -1)
+        per_tick = f.sense_us + f.wait_us + f.physics_us  # [us] the world's loop, per tick
+        return Measured(kind, n, f.ticks, 1e6 / per_tick, -1)
     return Measured(kind, n, got["steps"], got["rate"], got["arrived"])
 
 

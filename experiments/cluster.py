@@ -41,6 +41,7 @@ from comms.osutil import write_atomic
 FAILED, INTERRUPTED = 1, 130
 WAIT_FOR_WORKERS = 60.0  # [s] a sweep waits this long for its first worker
 CONNECT_TIMEOUT = 10.0  # [s] to reach the scheduler
+_SPAWN = threading.Lock()  # Launch forks with a preexec_fn: not two of a worker's threads at once
 
 
 class ClusterError(Exception):
@@ -139,7 +140,8 @@ def _processes(source: str, req: RemoteRun, out: Path) -> tuple[int, dict[str, A
     t0 = time.monotonic()
     first: list[float] = []
     try:
-        launch.start()
+        with _SPAWN:
+            launch.start()
         outcome = launch.watch(lambda t: first.append(time.monotonic() - t0) if not first else None)
     finally:
         launch.kill_all()
