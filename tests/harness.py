@@ -9,7 +9,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Sequence
@@ -17,15 +16,12 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from support import cli
 
 from comms import messages, session
 from comms.keys import Keys
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "experiments.cli", *args]
 
 
 def popen(args: Sequence[str], log: Path | None = None, **kw: Any) -> subprocess.Popen[bytes]:

@@ -1,10 +1,12 @@
-"""Shared helpers for tests that run the real command as real processes (import from tests)."""
+"""Shared helpers for tests (import from tests): the real command as a real process, and families
+of in-process runs. The fixtures that wrap them are in tests/conftest.py."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,12 +20,25 @@ class CliRun:
     result: dict[str, Any] | None
 
 
+def cli(*args: str) -> list[str]:
+    """The command line of ``rasteirinho ARGS`` with this interpreter."""
+    return [sys.executable, "-m", "experiments.cli", *args]
+
+
 def rasteirinho(*args: str, out: Path | None = None, timeout: float = 240.0) -> CliRun:
     """Run ``rasteirinho ARGS`` (with ``--out`` when given) and read its result.json."""
-    cmd = [sys.executable, "-m", "experiments.cli", *args]
-    if out is not None:
-        cmd += ["--out", str(out)]
+    cmd = cli(*args) + (["--out", str(out)] if out is not None else [])
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
     result_file = out / "result.json" if out is not None else None
     result = json.loads(result_file.read_text()) if result_file and result_file.exists() else None
     return CliRun(p.returncode, p.stdout, p.stderr, result)
+
+
+def local_results(
+    name: str, overrides: Sequence[str] = (), seeds: Iterable[int] = range(10)
+) -> list[dict[str, Any]]:
+    """``result.json`` of each in-process run of scenario ``name`` with ``overrides``, one per seed."""
+    from experiments.local import run_local
+    from world.scenario import load_scenario
+
+    return [run_local(load_scenario(name, [*overrides, f"seed={s}"])).result for s in seeds]

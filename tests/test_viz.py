@@ -3,7 +3,6 @@ runs of `rasteirinho run t3 --save/--web` read back from the recording and seen 
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import signal
@@ -12,14 +11,13 @@ import sys
 import threading
 import time
 import urllib.request
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 import rerun as rr
 import zenoh
+from support import CliRun, rasteirinho
 
 from comms import messages, session
 from comms.keys import Keys
@@ -29,24 +27,6 @@ from viz.frames import Frame, FrameQueue
 from viz.paint import Painter
 from viz.sinks import SinkOptions, Sinks
 from viz.telemetry import Delivery, ratio_color
-
-
-@dataclass(frozen=True)
-class CliRun:
-    status: int
-    stderr: str
-    result: dict[str, Any] | None
-
-
-def rasteirinho(*args: str, out: Path, timeout: float = 240.0) -> CliRun:
-    """``rasteirinho ARGS --out OUT`` as a real process, and its result.json."""
-    cmd = [sys.executable, "-m", "experiments.cli", *args, "--out", str(out)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, stdin=subprocess.DEVNULL)
-    result_file = out / "result.json"
-    return CliRun(
-        p.returncode, p.stderr, json.loads(result_file.read_text()) if result_file.exists() else None
-    )
-
 
 KNOWN = {
     "bounds": [0.0, 0.0, 10.0, 5.0],
