@@ -107,69 +107,92 @@ def test_lockstep_across_namespaces_over_tcp_gives_the_single_host_hash(
     _nothing_left(pair)
 
 
-def _udp_links_up(pair: Pair, n: int, timeout: float = 60.0) -> None:
-    """Wait until ``n`` UDP sockets in the agents' namespace talk to the world's port."""
+def _udp_links(pair: Pair, n: int, timeout: float = 60.0) -> dict[str, int]:
+    """Wait until ``n`` agents in the agents' namespace have a UDP socket to the world's port;
+    agent id -> its local UDP port."""
     deadline = time.monotonic() + timeout
+    found: dict[str, int] = {}
     while time.monotonic() < deadline:
-        out = pair.run(pair.agents, ["ss", "-uan"]).stdout
-        if out.count(f"{WORLD_ADDR}:{PORT}") >= n:
-            return
+        for line in pair.run(pair.agents, ["ss", "-uanpH"]).stdout.splitlines():
+            m = re.search(rf":(\d+)\s+{re.escape(WORLD_ADDR)}:{PORT}\s.*pid=(\d+)", line)
+            if m:
+                argv = Path(f"/proc/{m.group(2)}/cmdline").read_bytes().split(b"\0")
+                if b"--id" in argv:
+                    found[argv[argv.index(b"--id") + 1].decode()] = int(m.group(1))
+        if len(found) >= n:
+            return found
         time.sleep(0.1)
-    raise AssertionError(f"fewer than {n} UDP links to the world within {timeout} s")
+    raise AssertionError(f"fewer than {n} UDP links to the world within {timeout} s: {found}")
 
 
-def _counter(listing: str, name: str) -> int:
+def _udp_links_up(pair: Pair, n: int) -> None:
+    _udp_links(pair, n)
+
+
+def _packets(listing: str, counter: str | None = None, set_name: str | None = None) -> dict[int, int] | int:
     for item in json.loads(listing)["nftables"]:
         c = item.get("counter")
-        if c and c.get("name") == name:
+        if counter is not None and c and c.get("name") == counter:
             return int(c["packets"])
-    raise AssertionError(f"no counter {name}")
+        st = item.get("set")
+        if set_name is not None and st and st.get("name") == set_name:
+            return {int(e["elem"]["val"]): int(e["elem"]["counter"]["packets"]) for e in st.get("elem", [])}
+    raise AssertionError(f"no counter {counter} / set {set_name}")
 
 
-@pytest.mark.parametrize("percent", [10, 30])
-def test_realtime_udp_loss_from_nftables_is_what_the_transport_counts(
-    pair: Pair, tmp_path: Path, percent: int
-) -> None:
-    """The world's UDP datagrams to the agents are dropped at random on the agents' input hook:
-    each link's lost fraction (the inbox's sequence gaps over what was sent) must lie in the 99.9%
-    binomial interval around the fraction nftables' counters say it dropped."""
+LOSS = {"a": 10, "b": 30}  # [%] of the world's datagrams to each agent that nftables drops
+
+
+def test_realtime_udp_loss_from_nftables_is_what_the_transport_counts(pair: Pair, tmp_path: Path) -> None:
+    """The world's UDP datagrams to agent a are dropped at random with P = 10%, to agent b with
+    30%, on the agents' host's input hook: each link's lost fraction (the inbox's sequence gaps
+    over what was sent) must lie in the 99.9% binomial interval around the fraction nftables'
+    counters say it dropped on the way to that receiver."""
     _skip(need_nft=True)
     table = "rstloss"
     match = f"ip saddr {WORLD_ADDR} udp sport {PORT}"
-    pair.nft(
+    pair.nft(  # counted from the start, per receiving port, like the links' totals
         pair.agents,
         table,
-        f"table inet {table} {{\n counter seen {{}}\n counter dropped {{}}\n"
-        f" chain input {{ type filter hook input priority 0; policy accept;\n"
-        f"  {match} counter name seen\n }}\n}}\n",
+        f"table inet {table} {{\n set seen {{ type inet_service; flags dynamic; counter; }}\n"
+        + "".join(f" counter dropped_{a} {{}}\n" for a in LOSS)
+        + " chain input { type filter hook input priority 0; policy accept;\n"
+        f"  {match} update @seen {{ udp dport }}\n }}\n}}\n",
     )
-    world, agents, _ = _start(
-        pair,
-        tmp_path,
-        ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "24"],
-    )
-    _udp_links_up(pair, 2)
+    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "24"]
+    world, agents, _ = _start(pair, tmp_path, args)
+    ports = _udp_links(pair, 2)
     time.sleep(1.0)  # the UDP sessions' handshakes are long done: lose only peer traffic from now on
     pair.nft(
         pair.agents,
         table,
-        f"add rule inet {table} input {match} numgen random mod 100 < {percent} counter name dropped drop\n",
+        "".join(
+            f"add rule inet {table} input {match} udp dport {ports[a]} "
+            f"numgen random mod 100 < {p} counter name dropped_{a} drop\n"
+            for a, p in LOSS.items()
+        ),
     )
     assert _wait(world, 120, tmp_path / "world-side.log") == 0
     assert _wait(agents, 10, tmp_path / "agents-side.log") == 0
     listing = pair.nft_json(pair.agents, table)
-    seen, dropped = _counter(listing, "seen"), _counter(listing, "dropped")
-    p = dropped / seen
+    seen = _packets(listing, set_name="seen")
+    assert isinstance(seen, dict)
     res = _result(tmp_path / "w")
-    print(f"\nnft {percent}%: {dropped}/{seen} datagrams dropped ({p:.3f})")
+    print()
     for me, peer in (("a", "b"), ("b", "a")):
+        dropped = _packets(listing, counter=f"dropped_{me}")
+        assert isinstance(dropped, int)
+        p = dropped / seen[ports[me]]
         net = res["agents"][me]["net"]
         assert all(link["dst"].startswith("udp/") for link in net["transport"]["links"])
         lost = int(net["transport"]["lost"][peer])
         heard = sum(topic["received"] for topic in net["links"][peer].values())
         n = lost + heard
         lo, hi = binom.ppf(0.0005, n, p), binom.ppf(0.9995, n, p)
-        print(f"  link {peer}->{me}: lost {lost}/{n} ({lost / n:.3f}), interval [{lo:g}, {hi:g}]")
+        print(
+            f"  nft {LOSS[me]}% to {me}: {dropped}/{seen[ports[me]]} datagrams dropped ({p:.3f}); "
+            f"link {peer}->{me}: lost {lost}/{n} ({lost / n:.3f}), 99.9% interval [{lo:g}, {hi:g}]"
+        )
         assert n > 150
         assert lo <= lost <= hi, (me, peer, lost, n, p)
     _nothing_left(pair)
@@ -189,7 +212,7 @@ def test_link_down_for_5_s_marks_the_remote_agent_stalled_then_crashed_and_it_re
     lease the world marks b stalled, then crashed; b's supervisor starts it again, it reconnects
     when the link is back and rejoins; the run completes and nothing is left on either side."""
     lease = _lease_config(tmp_path, 2000)
-    args = ["t3", "--remote-agents", "b", "--mode", "realtime", "--speed", "2", "--duration", "32"]
+    args = ["t3", "--remote-agents", "b", "--mode", "realtime", "--speed", "2", "--duration", "28"]
     world, agents, cmd = _start(pair, tmp_path, [*args, "--zenoh-config", str(lease)])
     assert f"--zenoh-config {lease}" in " ".join(cmd)
     _udp_links_up(pair, 1)
@@ -225,9 +248,17 @@ def test_agents_supervisor_ctrl_c_leaves_no_process(pair: Pair, tmp_path: Path) 
     _nothing_left(pair)
 
 
-def test_remote_agents_need_an_address_the_other_host_reaches(tmp_path: Path) -> None:
-    r = rasteirinho("run", "t3", "--remote-agents", "a", out=tmp_path)
-    assert r.status == 2 and "--remote-agents needs --listen-host ADDR" in r.stderr
+def test_remote_agents_need_an_address_the_other_host_reaches(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from experiments.cli import main
+
+    assert main(["run", "t3", "--remote-agents", "a", "--out", str(tmp_path)]) == 2
+    assert "--remote-agents needs --listen-host ADDR" in capsys.readouterr().err
+    assert (
+        main(["run", "t3", "--remote-agents", "z", "--listen-host", WORLD_ADDR, "--out", str(tmp_path)]) == 2
+    )
+    assert "--remote-agents z: not agents of t3 (a, b)" in capsys.readouterr().err
 
 
 ROGUE = """
