@@ -391,3 +391,77 @@ def test_realtime_over_mtls_carries_peer_traffic_in_quic_datagrams(pair: Pair, t
         assert net["transport"]["links"] == [quic]
         assert sum(topic["received"] for topic in net["links"][peer].values()) > 50
     _nothing_left(pair)
+
+
+# --------------------------------------------------------------------------- no namespaces needed
+
+
+def test_realtime_endpoints_keep_the_port_tls_going_to_quic_datagrams() -> None:
+    from comms.session import as_udp
+
+    assert as_udp("tcp/10.0.0.5:7447") == "udp/10.0.0.5:7447"
+    assert as_udp("tls/world.lab:7447") == "quic/world.lab:7447?rel=0"
+    with pytest.raises(ValueError, match="tcp/HOST:PORT or tls/HOST:PORT"):
+        as_udp("ws/10.0.0.5:7447")
+
+
+def test_certificate_acl_names_subjects_by_common_name_and_trusts_only_whom_it_is_told() -> None:
+    from comms import tls
+    from comms.keys import Keys
+    from comms.session import access_control
+
+    users = access_control(Keys("r1"), ["a"])
+    assert {"id": "agent-a", "usernames": ["agent-a"]} in users["subjects"]
+    acls = tls.run_acls("r1", ["a", "b"])
+    world, router = acls[tls.WORLD_CN], acls[tls.ROUTER_CN]
+    assert {"id": "agent-b", "cert_common_names": ["agent-b"]} in world["subjects"]
+    assert {"id": "trusted-router", "cert_common_names": ["router"]} in world["subjects"]
+    assert {"id": "trusted-world", "cert_common_names": ["world"]} in router["subjects"]
+    assert not any(s["id"].startswith("trusted-") for s in users["subjects"])
+    assert world["default_permission"] == router["default_permission"] == "deny"
+
+
+def test_issued_certificates_chain_to_their_ca_and_name_their_process(tmp_path: Path) -> None:
+    from cryptography import x509
+    from cryptography.x509.oid import NameOID
+
+    from comms import tls
+
+    files = tls.write_certificates(tmp_path / "c", [WORLD_ADDR], ["a"])
+    assert oct((tmp_path / "c").stat().st_mode & 0o777) == "0o700"
+    assert {p.name for p in (tmp_path / "c").iterdir()} == {
+        "ca.pem", "world.json", "agent-a.json", "viewer.json", "router.json",
+    }  # fmt: skip
+    ca = x509.load_pem_x509_certificate(files.ca.read_bytes())
+    world = json.loads(files.overlays["world"].read_text())["transport"]["link"]["tls"]
+    agent = json.loads(files.overlays["agent-a"].read_text())["transport"]["link"]["tls"]
+    assert world["enable_mtls"] is agent["enable_mtls"] is True  # both sides, or no session
+    assert "listen_certificate_base64" in world and "listen_certificate_base64" not in agent
+    import base64
+
+    cert = x509.load_pem_x509_certificate(base64.b64decode(world["listen_certificate_base64"]))
+    cert.verify_directly_issued_by(ca)
+    assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "world"
+    san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    assert [str(ip) for ip in san.get_values_for_type(x509.IPAddress)] == [WORLD_ADDR]
+    mine = x509.load_pem_x509_certificate(base64.b64decode(agent["connect_certificate_base64"]))
+    mine.verify_directly_issued_by(ca)
+    assert mine.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == "agent-a"
+
+
+def test_agents_supervisor_refuses_what_cannot_start_with_one_line(tmp_path: Path) -> None:
+    from experiments.launcher import remote_command
+    from experiments.remote import AgentsRequest, check
+
+    def req(ids: tuple[str, ...], creds: Path | None = None) -> AgentsRequest:
+        return AgentsRequest("r1", "tcp/10.0.0.5:7447", ids, tmp_path, credentials=creds)
+
+    assert check(req(("a", "b"))) is None
+    assert check(req(())) == "--ids names no agent"
+    assert check(req(("a", "a"))) == "--ids a,a: an agent is named twice"
+    (tmp_path / "agent-a.json").write_text("{}")
+    assert check(req(("a",), tmp_path)) is None
+    assert f"no {tmp_path / 'agent-b.json'}" in str(check(req(("a", "b"), tmp_path)))
+    assert remote_command("r1", "tcp/10.0.0.5:7447", ["a", "b"]) == (
+        "rasteirinho agents --run r1 --connect tcp/10.0.0.5:7447 --ids a,b"
+    )
