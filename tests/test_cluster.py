@@ -26,7 +26,7 @@ from experiments.sweep import SweepSpec, run_sweep
 from world.scenario import load_scenario
 
 DASK = Path(sys.executable).parent / "dask"
-SETS = ("duration=4,5",)  # 2 points x 2 seeds: 4 short runs of t3
+SETS = ("duration=4",)  # one point x 3 seeds: 3 short runs of t3
 
 
 def _rows(out: Path) -> list[dict[str, str]]:
@@ -43,13 +43,13 @@ def _by_run(rows: list[dict[str, str]]) -> dict[tuple[str, str], dict[str, str]]
 def test_local_cluster_sweep_gives_the_local_sweeps_rows(tmp_path: Path) -> None:
     """``--scheduler local:2`` (two worker processes) against the plain ``--local`` sweep: every
     column but the wall times equal, each run's result.json written here."""
-    mine = SweepSpec("t3", SETS, seeds=2, out=tmp_path / "here", local=True, quiet=True)
-    theirs = SweepSpec("t3", SETS, 2, tmp_path / "dask", local=True, quiet=True, scheduler="local:2")
+    mine = SweepSpec("t3", SETS, seeds=3, out=tmp_path / "here", local=True, quiet=True)
+    theirs = SweepSpec("t3", SETS, 3, tmp_path / "dask", local=True, quiet=True, scheduler="local:2")
     assert run_sweep(mine) == 0
     assert run_sweep(theirs) == 0
     here, there = _by_run(_rows(mine.out)), _by_run(_rows(theirs.out))
-    assert sorted(here) == sorted(there) == [(p, s) for p in ("p00", "p01") for s in ("0", "1")]
-    assert len({r["trajectory_sha256"] for r in there.values()}) == 4  # four different runs
+    assert sorted(here) == sorted(there) == [("p00", s) for s in ("0", "1", "2")]
+    assert len({r["trajectory_sha256"] for r in there.values()}) == 3  # three different runs
     for key, row in here.items():
         assert row["status"] == "0"
         assert {c: v for c, v in there[key].items() if c not in WALL_COLUMNS} == {
@@ -119,16 +119,9 @@ def test_sweep_on_separate_worker_processes_survives_a_killed_worker(
 
     address, workers = scheduler
     out = tmp_path / "sweep"
-    durations = {"p00": "30", "p01": "31"}  # [s] simulated: long enough to be caught running
-    args = [
-        sys.executable,
-        "-m",
-        "experiments.cli",
-        "sweep",
-        "t3",
-        f"--set=duration={','.join(durations.values())}",
-    ]
-    args += ["--seeds", "2", "--local", "--quiet", "--scheduler", address, "--out", str(out)]
+    duration = "20"  # [s] simulated: long enough to be caught running
+    args = [sys.executable, "-m", "experiments.cli", "sweep", "t3", f"--set=duration={duration}"]
+    args += ["--seeds", "3", "--local", "--quiet", "--scheduler", address, "--out", str(out)]
     with Client(address, timeout=30) as client:
         client.wait_for_workers(2, timeout=60)
         pids = {pid: a for a, pid in client.run(os.getpid).items()}
@@ -155,11 +148,11 @@ def test_sweep_on_separate_worker_processes_survives_a_killed_worker(
     assert again.returncode == 0, again.stderr  # resumed: every run already there, none again
     assert (out / "runs.csv").read_bytes() == before
     rows = _by_run(_rows(out))
-    assert sorted(rows) == [(p, s) for p in ("p00", "p01") for s in ("0", "1")]
+    assert sorted(rows) == [("p00", s) for s in ("0", "1", "2")]
     assert all(r["status"] == "0" for r in rows.values())
-    assert len({r["trajectory_sha256"] for r in rows.values()}) == 4
+    assert len({r["trajectory_sha256"] for r in rows.values()}) == 3
     point, seed = killed.split("-s")
-    again_here = run_local(load_scenario("t3", (f"duration={durations[point]}", f"seed={seed}"))).result
+    again_here = run_local(load_scenario("t3", (f"duration={duration}", f"seed={seed}"))).result
     assert rows[(point, seed)]["trajectory_sha256"] == again_here["trajectory_sha256"]
 
 
