@@ -9,10 +9,10 @@ reaches a user's terminal.
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from support import cli
 from test_scenario import BAD, BASE, _edit, _write
 
 from experiments.cli import main
@@ -61,7 +61,7 @@ def test_bad_scenario_through_the_command(
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "experiments.cli", *args],
+        cli(*args),
         capture_output=True,
         text=True,
         stdin=subprocess.DEVNULL,

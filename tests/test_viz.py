@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import rerun as rr
 import zenoh
-from support import CliRun, rasteirinho
+from support import CliRun, cli, rasteirinho
 
 from comms import messages, session
 from comms.keys import Keys
@@ -413,7 +413,7 @@ def _viewer_url(files: list[Path], proc: subprocess.Popen[bytes], timeout: float
 @pytest.mark.skipif(chromium.find_chromium() is None, reason="no chromium (apt-get install -y chromium)")
 def test_web_viewer_loads_in_headless_chromium(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "experiments.cli", "run", "t3", "--quiet", "--web", "--speed", "1"]
+    cmd = cli("run", "t3", "--quiet", "--web", "--speed", "1")
     cmd += ["--duration", "60", "--out", str(out)]
     said = tmp_path / "cli.out"
     with open(said, "wb") as sink:
@@ -440,7 +440,7 @@ def test_web_viewer_loads_in_headless_chromium(tmp_path: Path) -> None:
 
 def test_sweep_saves_one_recording_per_run(tmp_path: Path) -> None:
     out = tmp_path / "sweep"
-    cmd = [sys.executable, "-m", "experiments.cli", "sweep", "t3", "--set", "comms.pose.loss=0,0.5"]
+    cmd = cli("sweep", "t3", "--set", "comms.pose.loss=0,0.5")
     cmd += [
         "--set",
         "duration=5",
