@@ -12,6 +12,7 @@ from pathlib import Path
 import msgpack
 import pytest
 
+from comms.errors import FieldError
 from comms.loss import LinkSpec
 from world.scenario import (
     AgentDefaults,
@@ -585,3 +586,27 @@ def test_malformed_scenario_gives_one_clear_line(
 def test_there_are_at_least_thirty_variants() -> None:
     assert len(BAD) >= 30
     assert len({b[0] for b in BAD}) == len(BAD)
+
+
+def test_a_failed_check_is_placed_by_its_field_not_by_its_text() -> None:
+    """LinkSpec's checks raise a FieldError that carries the field (and pickles, to cross a process
+    pool); the builder joins the field to the key path."""
+    with pytest.raises(FieldError) as info:
+        LinkSpec(loss=2.0)
+    assert (info.value.key, info.value.owner) == ("loss", LinkSpec)
+    assert pickle.loads(pickle.dumps(info.value)).key == "loss"
+    raw = parse_toml(builtin_text("t3"), "t3.toml")
+    raw.setdefault("comms", {})["obstacle"] = {"delay": -1.0}
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(raw, "t3.toml")
+    assert err.value.path == "comms.obstacle.delay", err.value
+
+
+def test_a_check_that_names_no_field_still_gives_one_line_naming_it() -> None:
+    raw = parse_toml(builtin_text("kidnap"), "kidnap.toml")
+    raw["events"][0]["time"] = -1.0
+    with pytest.raises(ScenarioError) as err:
+        scenario_from_dict(raw, "kidnap.toml")
+    message = str(err.value)
+    assert err.value.path.startswith("events[0]") and "time" in message and "negative" in message, message
+    assert "\n" not in message
