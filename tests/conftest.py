@@ -103,8 +103,8 @@ def _ours(obj: object) -> bool:
     if not (inspect.isfunction(obj) or inspect.isclass(obj)):
         return False
     try:
-        return Path(inspect.getfile(obj)).resolve().is_relative_to(TESTS)  # type: ignore[arg-type]
-    except TypeError:
+        return Path(inspect.getfile(obj)).resolve().is_relative_to(TESTS)
+    except TypeError:  # a built-in class
         return False
 
 

@@ -62,9 +62,11 @@ def ids_in(frames: Sequence[Frame]) -> tuple[list[str], bool]:
 
 
 def _valid(agent: object) -> bool:
+    if not isinstance(agent, str):
+        return False
     try:
-        check_name("agent", agent)  # type: ignore[arg-type]
-    except (ValueError, TypeError):
+        check_name("agent", agent)
+    except ValueError:
         return False
     return True
 

@@ -119,6 +119,11 @@ def _xy(v: Any) -> tuple[float, float]:
     return float(v[0]), float(v[1])
 
 
+def _bounds(v: Any) -> tuple[float, float, float, float]:
+    x0, y0, x1, y1 = (float(b) for b in v)  # ValueError unless four
+    return x0, y0, x1, y1
+
+
 def agent_info(spec: Mapping[str, Any], index: int) -> AgentInfo:
     """From a resolved agent spec (``Config.agent["agent"]`` or a scenario's ``agents[i]``)."""
     sensor = spec.get("sensor") or {}
@@ -138,8 +143,7 @@ def map_from_known(known: Mapping[str, Any]) -> StaticMap:
     """An agent's known map (``Config.map``): bounds and the mapped shapes only."""
     polygons = tuple(Polygon(tuple(_xy(p) for p in poly), True) for poly in known.get("polygons", ()))
     circles = tuple(Circle(_xy(c), float(c[2]), True) for c in known.get("circles", ()))
-    bounds = tuple(float(b) for b in known["bounds"])
-    return StaticMap(bounds, polygons, circles, complete=False)  # type: ignore[arg-type]
+    return StaticMap(_bounds(known["bounds"]), polygons, circles, complete=False)
 
 
 def map_from_geometry(geometry: Mapping[str, Any]) -> StaticMap:
@@ -153,8 +157,7 @@ def map_from_geometry(geometry: Mapping[str, Any]) -> StaticMap:
         Circle(_xy(s["center"]), float(s["radius"]), bool(s["mapped"]), str(s.get("name", "")))
         for s in geometry.get("circles", ())
     )
-    bounds = tuple(float(b) for b in geometry["bounds"])
-    return StaticMap(bounds, polygons, circles, complete=True)  # type: ignore[arg-type]
+    return StaticMap(_bounds(geometry["bounds"]), polygons, circles, complete=True)
 
 
 def from_configs(configs: Sequence[tuple[Mapping[str, Any], Mapping[str, Any]]]) -> Scene:

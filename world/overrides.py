@@ -13,7 +13,6 @@ import tomllib
 import types
 import typing
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 from comms.loss import LinkSpec
@@ -78,17 +77,10 @@ def _schema(tp: Any) -> tuple[str, Any]:
         if tp in (TopicSpec, LinkOverride):
             keys.pop("link")
             keys.update(typing.get_type_hints(LinkSpec))
-        if tp is Scenario:
-            keys["agents"] = tuple[_AgentTable, ...]
+        if tp is AgentSpec:
+            keys["goal"] = tuple[float, ...]  # an [[agents]] table's goal may hold a third value, the heading
         return "table", keys
     return "leaf", None
-
-
-@dataclass(frozen=True, kw_only=True)
-class _AgentTable(AgentSpec):
-    """Schema of an [[agents]] table for --set paths (goal may hold a third value, the heading)."""
-
-    goal: tuple[float, ...]  # type: ignore[assignment]
 
 
 def apply_overrides(raw: Mapping[str, Any], overrides: Sequence[str], file: str) -> dict[str, Any]:
