@@ -199,13 +199,22 @@ def main() -> None:
                     print(f"  N={n:3d} {kind:>9}: {m.rate:7.1f} /s over {m.steps} steps"
                           + (f", {m.arrived}/{n} arrived" if m.arrived >= 0 else ""), flush=True)  # fmt: skip
     print(f"load average {os.getloadavg()[0]:.2f} at the end\n")
-    print("| N | IR-SIM steps/s, 57 beams | ours ticks/s, processes, 57 columns | ours ticks/s, in-process "
-          "| ratio, processes | ratio, in-process |")  # fmt: skip
+    print(f"medians of {args.repeat} round(s); a ratio is the median over rounds of ours / IR-SIM within one "
+          "round (its range in brackets)\n")  # fmt: skip
+    print("| N | IR-SIM steps/s, 57 beams | ours ticks/s, processes, 57 columns | ours ticks/s, in-process, "
+          "57 columns | ratio, processes | ratio, in-process |")  # fmt: skip
     print("|---|---|---|---|---|---|")
     for n in args.n:
-        med = {k: statistics.median(m.rate for m in got if m.n == n and m.kind == k) for k in KINDS}
-        print(f"| {n} | {med['irsim']:.1f} | {med['processes']:.1f} | {med['local']:.1f} "
-              f"| {med['processes'] / med['irsim']:.2f} | {med['local'] / med['irsim']:.2f} |")  # fmt: skip
+        rates = {k: [m.rate for m in got if m.n == n and m.kind == k] for k in KINDS}
+        med = {k: statistics.median(v) for k, v in rates.items()}
+        cells = []
+        for k in ("processes", "local"):
+            paired = [a / b for a, b in zip(rates[k], rates["irsim"], strict=True)]
+            spread = f" [{min(paired):.2f}-{max(paired):.2f}]" if len(paired) > 1 else ""
+            cells.append(f"{statistics.median(paired):.2f}{spread}")
+        print(
+            f"| {n} | {med['irsim']:.1f} | {med['processes']:.1f} | {med['local']:.1f} | {cells[0]} | {cells[1]} |"
+        )
     if args.json:
         args.json.write_text(json.dumps([m.__dict__ for m in got], indent=1))
 
