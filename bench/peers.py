@@ -212,9 +212,8 @@ def main() -> None:
             paired = [a / b for a, b in zip(rates[k], rates["irsim"], strict=True)]
             spread = f" [{min(paired):.2f}-{max(paired):.2f}]" if len(paired) > 1 else ""
             cells.append(f"{statistics.median(paired):.2f}{spread}")
-        print(
-            f"| {n} | {med['irsim']:.1f} | {med['processes']:.1f} | {med['local']:.1f} | {cells[0]} | {cells[1]} |"
-        )
+        figures = f"{med['irsim']:.1f} | {med['processes']:.1f} | {med['local']:.1f}"
+        print(f"| {n} | {figures} | {cells[0]} | {cells[1]} |")
     if args.json:
         args.json.write_text(json.dumps([m.__dict__ for m in got], indent=1))
 
