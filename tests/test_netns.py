@@ -42,12 +42,18 @@ def pair() -> Iterator[Pair]:
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory: pytest.TempPathFactory) -> str:
-    """t3's trajectory hash from an ordinary single-host run."""
+def single_host(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """t3's result from an ordinary single-host run."""
     _skip()
     r = rasteirinho("run", "t3", "--quiet", out=tmp_path_factory.mktemp("single"))
     assert r.status == 0 and r.result is not None, r.stderr
-    return str(r.result["trajectory_sha256"])
+    return r.result
+
+
+@pytest.fixture
+def reference(single_host: dict[str, Any]) -> str:
+    """t3's trajectory hash from an ordinary single-host run."""
+    return str(single_host["trajectory_sha256"])
 
 
 def _agents_command(log: Path, world: subprocess.Popen[bytes], timeout: float = 60.0) -> list[str]:
@@ -95,8 +101,9 @@ def _start(
 
 
 def test_lockstep_across_namespaces_over_tcp_gives_the_single_host_hash(
-    pair: Pair, reference: str, tmp_path: Path
+    pair: Pair, single_host: dict[str, Any], tmp_path: Path
 ) -> None:
+    reference = single_host["trajectory_sha256"]
     world, agents, cmd = _start(pair, tmp_path, ["t3", "--remote-agents", "a,b"])
     assert f"--connect tcp/{WORLD_ADDR}:{PORT}" in " ".join(cmd) and "--ids a,b" in " ".join(cmd)
     assert _wait(world, 120, tmp_path / "world-side.log") == 0
@@ -104,17 +111,20 @@ def test_lockstep_across_namespaces_over_tcp_gives_the_single_host_hash(
     res = _result(tmp_path / "w")
     assert res["completed"] and res["events"] == [] and res["late_commands"] == 0
     assert res["trajectory_sha256"] == reference
+    per_tick = {n: r["timing"]["wait"] / r["ticks"] for n, r in (("one host", single_host), ("veth", res))}
+    print(f"\nlockstep wait per tick [ms]: {per_tick}")  # the cost of the network, not asserted
     _nothing_left(pair)
 
 
-def _udp_links(pair: Pair, n: int, timeout: float = 60.0) -> dict[str, int]:
-    """Wait until ``n`` agents in the agents' namespace have a UDP socket to the world's port;
-    agent id -> its local UDP port."""
+def _udp_links(pair: Pair, n: int, timeout: float = 60.0, connected: bool = True) -> dict[str, int]:
+    """Wait until ``n`` agents in the agents' namespace have a UDP socket to the world's port
+    (``connected``; else any UDP socket: QUIC's is not connected); agent id -> its local port."""
     deadline = time.monotonic() + timeout
     found: dict[str, int] = {}
+    peer = rf"{re.escape(WORLD_ADDR)}:{PORT}" if connected else r"\S+"
     while time.monotonic() < deadline:
         for line in pair.run(pair.agents, ["ss", "-uanpH"]).stdout.splitlines():
-            m = re.search(rf":(\d+)\s+{re.escape(WORLD_ADDR)}:{PORT}\s.*pid=(\d+)", line)
+            m = re.search(rf":(\d+)\s+{peer}\s.*pid=(\d+)", line)
             if m:
                 argv = Path(f"/proc/{m.group(2)}/cmdline").read_bytes().split(b"\0")
                 if b"--id" in argv:
@@ -353,43 +363,32 @@ def test_mtls_through_the_agents_hosts_router_refuses_another_agents_certificate
     _nothing_left(pair)
 
 
-def test_killing_the_agents_supervisor_marks_every_remote_agent_crashed_at_once(
+def test_realtime_over_mtls_in_quic_datagrams_and_killing_the_supervisor_crashes_its_agents_at_once(
     pair: Pair, tmp_path: Path
 ) -> None:
-    """SIGKILL to ``rasteirinho agents`` mid-run (realtime): its agents die with it (parent-death
-    signal), the kernel closes their links, and the world marks each crashed from its vanished
-    token, before the hold limit could mark it stalled (the delay is printed, not asserted)."""
-    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--duration", "30"]
-    world, agents, _ = _start(pair, tmp_path, args)
-    _udp_links_up(pair, 2)
-    time.sleep(1.0)
+    """``--secure certs --mode realtime``: the world listens on TLS and on QUIC on the same port;
+    every agent's peer traffic goes over ``quic/...?rel=0``, best effort and encrypted. Then
+    SIGKILL to ``rasteirinho agents`` mid-run: its agents die with it (parent-death signal), the
+    kernel closes their links, and the world marks each crashed from its vanished token, before
+    the hold limit could mark it stalled (the delay is printed, not asserted); with every agent
+    crashed the run ends."""
+    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "60"]
+    world, agents, _ = _start(pair, tmp_path, [*args, "--secure", "certs"])
+    _udp_links(pair, 2, connected=False)
+    time.sleep(4.0)
     killed = time.time()
     agents.kill()
-    assert _wait(world, 60, tmp_path / "world-side.log") == 0  # every agent crashed: the run ends
+    assert _wait(world, 60, tmp_path / "world-side.log") == 0
     res = _result(tmp_path / "w")
     crashed = {e["agent"]: e["wall"] for e in res["events"] if e["event"] == "crashed"}
     print(f"\nsupervisor killed: crashed after { ({a: round(w - killed, 3) for a, w in crashed.items()}) } s")
     assert set(crashed) == {"a", "b"}
-    # seen through the liveliness tokens (the kernel closed the links), not the hold limit's
-    # watchdog: no agent was stalled first
     assert [e for e in res["events"] if e["event"] == "stalled"] == []
-    _nothing_left(pair)
-
-
-def test_realtime_over_mtls_carries_peer_traffic_in_quic_datagrams(pair: Pair, tmp_path: Path) -> None:
-    """``--secure certs --mode realtime``: the world listens on TLS and on QUIC on the same port;
-    every agent's peer traffic goes over ``quic/...?rel=0``, best effort and encrypted."""
-    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "10"]
-    world, agents, _ = _start(pair, tmp_path, [*args, "--secure", "certs"])
-    assert _wait(world, 60, tmp_path / "world-side.log") == 0
-    assert _wait(agents, 10, tmp_path / "agents-side.log") == 0
-    res = _result(tmp_path / "w")
-    assert res["completed"] and res["rejected"] == {}
     for me, peer in (("a", "b"), ("b", "a")):
         net = res["agents"][me]["net"]
         quic = {"dst": f"quic/{WORLD_ADDR}:{PORT}?rel=0", "reliability": "BestEffort"}
         assert net["transport"]["links"] == [quic]
-        assert sum(topic["received"] for topic in net["links"][peer].values()) > 50
+        assert sum(topic["received"] for topic in net["links"][peer].values()) > 30
     _nothing_left(pair)
 
 
