@@ -464,3 +464,18 @@ def test_agents_supervisor_refuses_what_cannot_start_with_one_line(tmp_path: Pat
     assert remote_command("r1", "tcp/10.0.0.5:7447", ["a", "b"]) == (
         "rasteirinho agents --run r1 --connect tcp/10.0.0.5:7447 --ids a,b"
     )
+
+
+def test_tls_helper_writes_a_run_s_files_with_the_world_and_router_acls(tmp_path: Path) -> None:
+    from comms import tls
+
+    assert (
+        tls.main([str(tmp_path / "c"), "--hosts", "world.lab,10.0.0.5", "--ids", "a,b", "--run", "lab1"]) == 0
+    )
+    world = json.loads((tmp_path / "c" / "world.json").read_text())
+    router = json.loads((tmp_path / "c" / "router.json").read_text())
+    agent = json.loads((tmp_path / "c" / "agent-a.json").read_text())
+    assert world["access_control"] == tls.run_acls("lab1", ["a", "b"])[tls.WORLD_CN]
+    assert router["access_control"] == tls.run_acls("lab1", ["a", "b"])[tls.ROUTER_CN]
+    assert "access_control" not in agent
+    assert oct((tmp_path / "c" / "agent-a.json").stat().st_mode & 0o777) == "0o600"
