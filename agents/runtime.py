@@ -34,11 +34,10 @@ import zenoh
 from agents import pipeline
 from agents.config import AgentConfig, from_config
 from agents.guard import Guard, Rejections
+from agents.receiver import PeerMessage, Receiver
 from comms import messages, session
 from comms.keys import TOPICS, Keys
-from comms.loss import DelayQueue, Ledger, Link, compact
 
-PeerMessage = messages.Pose | messages.Obstacle
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
 SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
 MAX_PENDING = 1024  # buffered messages per peer (a flood before the first Sense)
@@ -199,7 +198,6 @@ class AgentRuntime:
         self._world_seen = threading.Event()
         self._world_gone = threading.Event()
         self._stop = threading.Event()
-        self.ledger = Ledger()
         self.rejections = Rejections()
         self._last_heard = -1  # tick of the last plausible Sense heard (Zenoh thread)
         self._inbox: Inbox | None = None
@@ -350,14 +348,8 @@ class AgentRuntime:
         net_pub: dict[str, zenoh.Publisher],
         tele_pub: zenoh.Publisher,
     ) -> int:
-        links = {
-            (peer, topic): Link(spec, config.seed, peer, config.id, topic, config.dt)
-            for peer, topics in config.receive.items()
-            for topic, spec in topics.items()
-        }
-        delayed = DelayQueue()
+        receiver = Receiver(config)
         state = pipeline.initial_state(config)
-        sent = received = dropped = 0
         first = True
         realtime = self.net_endpoint is not None
         while not self._stop.is_set():
@@ -382,37 +374,15 @@ class AgentRuntime:
                 upto = sense.watermarks
                 if not inbox.wait(upto, self.opts.watermark_timeout):
                     self.watermark_timeouts += 1
-            for sender, topic, msg in inbox.drain(upto):
-                fate = links[(sender, topic)].fate(msg.seq, sense.ranges.get(sender, 0.0))
-                self.ledger.record(sender, topic, msg.seq, fate)
-                received += 1
-                if not fate.delivered:
-                    dropped += 1
-                for _ in range(fate.copies):
-                    delayed.push(sense.tick + fate.delay_ticks, msg)
-            state, out = pipeline.tick(state, sense, delayed.pop_due(sense.tick), config)
+            state, out = receiver.step(state, sense, inbox.drain(upto))
             for m in out.net:
                 net_pub[m.KIND].put(messages.encode(m))
-            sent += len(out.net)
-            cmd = messages.Command(
-                tick=sense.tick,
-                v=out.v,
-                w=out.w,
-                seq=state.seq,
-                est=out.est,
-                done=out.done,
-                sent=sent,
-                received=received,
-                dropped=dropped,
-                links=compact(self.ledger),
-                rejected=self.rejected,
-                fixes=pipeline.fix_counts(state),
-                transport={"links": self.net_links, "lost": inbox.gaps()} if realtime else None,
-            )
+            transport = {"links": self.net_links, "lost": inbox.gaps()} if realtime else None
+            cmd = receiver.command(sense.tick, state, out, self.rejected, transport)
             cmd_pub.put(messages.encode(cmd))
             data = pipeline.telemetry(out, state)
             data["rejected"] = cmd.rejected
-            data.update(sent=sent, links=cmd.links, depth=sense.depth)  # for the viewer
+            data.update(sent=cmd.sent, links=cmd.links, depth=sense.depth)  # for the viewer
             tele_pub.put(messages.encode(messages.Telemetry(config.id, sense.tick, sense.t, data)))
         return 1
 

@@ -15,10 +15,11 @@ from dataclasses import dataclass, field
 
 from agents import pipeline
 from agents.config import AgentConfig, from_config
+from agents.receiver import Receiver
 from comms import messages
-from comms.loss import DelayQueue, Ledger, Link, compact
+from world.lockstep import Intake, run_result
 from world.scenario import Scenario, agent_config
-from world.sim import CommandIn, Sim
+from world.sim import Sim
 
 
 @dataclass
@@ -40,65 +41,31 @@ def run_local(
         a: from_config(agent_config(scenario, a), sim.geometry.known()) for a in ids
     }
     states = {a: pipeline.initial_state(configs[a]) for a in ids}
-    links = {
-        a: {
-            (peer, topic): Link(spec, scenario.seed, peer, a, topic, sim.dt)
-            for peer, topics in configs[a].receive.items()
-            for topic, spec in topics.items()
-        }
-        for a in ids
-    }
-    delayed = {a: DelayQueue() for a in ids}
-    ledgers = {a: Ledger() for a in ids}
-    net = dict.fromkeys(ids, 0)
-    heard = dict.fromkeys(ids, 0)
-    dropped = dict.fromkeys(ids, 0)
+    receivers = {a: Receiver(configs[a]) for a in ids}
+    intake = Intake(sim)
     outbox: dict[str, tuple[messages.Pose | messages.Obstacle, ...]] = {a: () for a in ids}
-    seqs = dict.fromkeys(ids, -1)
     run = LocalRun(result={}, trajectories={a: [] for a in ids}, estimates={a: [] for a in ids})
     n_ticks = round(scenario.duration / sim.dt)
-    commands: dict[str, CommandIn] = {}
     while sim.tick < n_ticks:
         k = sim.tick
         outs: dict[str, pipeline.Outputs] = {}
-        payloads = sim.sense_all(seqs)  # what the world publishes: each agent's encoded Sense
+        payloads = sim.sense_all(intake.seqs)  # what the world publishes: each agent's encoded Sense
         for i, a in enumerate(ids):
             sense = messages.decode(payloads[i])
-            for sender in sorted(p for p in ids if p != a):
-                for msg in outbox[sender]:
-                    fate = links[a][(sender, msg.KIND)].fate(msg.seq, sense.ranges.get(sender, 0.0))
-                    ledgers[a].record(sender, msg.KIND, msg.seq, fate)
-                    heard[a] += 1
-                    dropped[a] += 0 if fate.delivered else 1
-                    for _ in range(fate.copies):
-                        delayed[a].push(k + fate.delay_ticks, msg)
-            states[a], outs[a] = pipeline.tick(states[a], sense, delayed[a].pop_due(k), configs[a])
+            heard = [(p, m.KIND, m) for p in sorted(p for p in ids if p != a) for m in outbox[p]]
+            states[a], outs[a] = receivers[a].step(states[a], sense, heard)
         for a in ids:
             outbox[a] = outs[a].net
-            net[a] += len(outs[a].net)
-            seqs[a] = states[a].seq
-            o = outs[a]
-            commands[a] = CommandIn(o.v, o.w, o.est, o.done)
-            tr = sim.metrics.tracks[a].net
-            tr.update(sent=net[a], received=heard[a], dropped=dropped[a])
-            sim.metrics.tracks[a].links = compact(ledgers[a])
-            sim.metrics.tracks[a].fixes = pipeline.fix_counts(states[a])
-            run.estimates[a].append(o.est)
+            reason = intake.accept(a, receivers[a].command(k, states[a], outs[a]), k)
+            if reason is not None:  # the world would refuse it too: a bug, not a fault to model
+                raise RuntimeError(f"agent {a}'s command for tick {k} refused: {reason}")
+            run.estimates[a].append(outs[a].est)
         for a in ids:  # the true pose each estimate is of: the one sensed at the start of the tick
             run.trajectories[a].append(sim.poses[a])
-        sim.step(commands)
+        sim.step(intake.last)
         if on_tick is not None:
             on_tick(sim, outs)
-        if all(c.done for c in commands.values()):
+        if all(c.done for c in intake.last.values()):
             break
-    m = sim.metrics
-    run.result = {
-        "scenario": scenario.name,
-        "seed": scenario.seed,
-        "sim_time": sim.t,
-        "ticks": sim.tick,
-        "collisions": m.collisions,
-        "trajectory_sha256": m.trajectory_sha256,
-        "agents": m.agents(),
-    }
+    run.result = run_result(sim)
     return run

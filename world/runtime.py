@@ -42,11 +42,11 @@ from comms.keys import Keys
 from comms.osutil import write_atomic
 from world.guard import CommandGuard, limits
 from world.join import PREFIX, JoinTimeoutError, join_timeout, wait_for, wait_gone
+from world.lockstep import STOP, Intake, run_result
 from world.options import WorldOptions
 from world.scenario import Scenario, agent_config, scenario_to_dict
 from world.sim import CommandIn, Sim
 
-STOP = CommandIn(0.0, 0.0, (), False)
 MAX_QUEUED = 4096  # plausible commands buffered between ticks; past this (a flood) dropped, counted
 
 
@@ -66,16 +66,13 @@ class WorldRuntime:
         self._viewers: set[str] = set()
         self._viewers_joined = threading.Event()
         self.rejected: dict[str, int] = {}
-        self.late_commands = 0
+        self.intake = Intake(self.sim)  # commands accepted, per agent, and what each robot drives by
         self.overruns = 0  # realtime: ticks whose own work outlasted the period
         self.events: list[dict[str, Any]] = []  # crashes, rejoins, stalls, in order
         self._stalled: dict[str, int] = {}  # agent -> tick its commands stopped arriving in time
         self._catching_up: set[str] = set()  # stalled agents heard from again (a stale command)
         self._missed: set[str] = set()  # rejoining agents that were waited for and did not answer
         self._crashed: set[str] = set()
-        self._seqs = dict.fromkeys(self.ids, -1)
-        self._cmd_tick = dict.fromkeys(self.ids, -1)  # tick of each agent's last accepted command
-        self.commands = dict.fromkeys(self.ids, 0)  # accepted commands per agent
         self.guard = CommandGuard(
             self.ids,
             {a.id: limits(a.controller) for a in scenario.agents},
@@ -93,7 +90,7 @@ class WorldRuntime:
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         """Decode and check here, in Zenoh's thread: a flood of garbage never fills the queue."""
         aid = Keys.last_chunk(str(sample.key_expr))
-        if aid not in self._seqs:
+        if aid not in self.intake.seqs:
             self._count("unknown-agent")
             return
         try:
@@ -144,7 +141,7 @@ class WorldRuntime:
         cfg = agent_config(self.scenario, aid)
         if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
             tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
-            cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self._seqs.get(aid, -1)}
+            cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self.intake.seqs[aid]}
         if self.opts.realtime:
             cfg["transport"] = {"mode": "realtime"}  # peer traffic over UDP, where the agent reached us
         reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
@@ -216,8 +213,7 @@ class WorldRuntime:
         realtime, speed = self.opts.realtime, self.opts.speed
         period = dt / speed if speed is not None else 0.0  # [s] wall per tick (realtime)
         n_ticks = round(self.scenario.duration / dt)
-        seqs = self._seqs  # net watermark per agent, from its last command
-        last = {a: STOP for a in self.ids}
+        seqs, last = self.intake.seqs, self.intake.last  # net watermarks; what each robot drives by
         pace0 = deadline = time.monotonic()
         clock = time.perf_counter
         while sim.tick < n_ticks and not self._stop.is_set():
@@ -231,10 +227,10 @@ class WorldRuntime:
                 if deadline < time.monotonic():  # behind: count it and go on afresh, no burst of ticks
                     self.overruns += 1
                     deadline = time.monotonic() + period
-                got = self._collect_until(k, deadline, seqs, last)
+                got = self._collect_until(k, deadline)
                 self._account_realtime(k, got, last)
             else:
-                got = self._collect(k, seqs, last)
+                got = self._collect(k)
                 self._account(k, got, last)
             t2 = clock()
             collisions = sim.step(last)
@@ -268,9 +264,7 @@ class WorldRuntime:
     def _finished(self, last: dict[str, CommandIn]) -> bool:
         return all(last[a].done or a in self._crashed for a in self.ids)
 
-    def _collect_until(
-        self, k: int, deadline: float, seqs: dict[str, int], last: dict[str, CommandIn]
-    ) -> set[str]:
+    def _collect_until(self, k: int, deadline: float) -> set[str]:
         """Realtime: take every command that arrives before ``deadline`` (monotonic [s]); the
         newest per agent (by tick, then sequence) wins. Returns who was heard this period."""
         got: set[str] = set()
@@ -279,16 +273,9 @@ class WorldRuntime:
             if item is None:
                 continue
             aid, cmd = item
-            if cmd.tick > k:
-                self._count("future-tick")
-                continue
-            if cmd.tick <= self._cmd_tick[aid]:
-                self._count("stale-tick")
-                continue
-            if cmd.tick < k:
-                self.late_commands += 1  # answered a Sense of an earlier period: still the newest
-            if self._accept(aid, cmd, cmd.tick, seqs, last):
-                got.add(aid)
+            reason = self.intake.take_newest(aid, cmd, k, got)
+            if reason is not None:
+                self._count(reason)
         return got
 
     def _next_command(self, deadline: float) -> tuple[str, messages.Command] | None:
@@ -339,7 +326,7 @@ class WorldRuntime:
         for a in self.ids:
             if self._not_driving(k, a, live, got, last):
                 continue
-            if k - self._cmd_tick[a] >= hold_ticks:  # its newest command answers an old Sense
+            if k - self.intake.cmd_tick[a] >= hold_ticks:  # its newest command answers an old Sense
                 if a not in self._stalled:
                     self._stalled[a] = k
                     self._event(k, a, "stalled")
@@ -361,7 +348,7 @@ class WorldRuntime:
                     del self._stalled[a]
                     self._catching_up.discard(a)
                 continue
-            self.late_commands += 1
+            self.intake.late_commands += 1
             self._catching_up.discard(a)  # waited for again and late again: stalled still
             if a not in self._stalled:
                 self._stalled[a] = k
@@ -369,7 +356,7 @@ class WorldRuntime:
             if a in self._stalled and k - self._stalled[a] >= hold_ticks:
                 last[a] = STOP  # held long enough: the motor watchdog stops the robot
 
-    def _collect(self, k: int, seqs: dict[str, int], last: dict[str, CommandIn]) -> set[str]:
+    def _collect(self, k: int) -> set[str]:
         """Wait for the commands for tick ``k`` of every live agent that is not stalled or
         crashed; returns who answered. A stalled agent is waited for again once it is heard from
         (it is catching up), a crashed one once its token has been back since before this
@@ -382,57 +369,24 @@ class WorldRuntime:
         while self._live() - excluded - got and not self._stop.is_set() and time.monotonic() < deadline:
             item = self._next_command(deadline)
             if item is not None:
-                self._take(*item, k, seqs, last, got)
+                self._take(*item, k, got)
         while True:  # commands already here from stalled or rejoined agents
             try:
                 aid, cmd = self._cmds.get_nowait()
             except queue.Empty:
                 break
-            self._take(aid, cmd, k, seqs, last, got)
+            self._take(aid, cmd, k, got)
         return got
 
-    def _take(
-        self,
-        aid: str,
-        cmd: messages.Command,
-        k: int,
-        seqs: dict[str, int],
-        last: dict[str, CommandIn],
-        got: set[str],
-    ) -> None:
+    def _take(self, aid: str, cmd: messages.Command, k: int, got: set[str]) -> None:
         """Take one decoded, plausible command if it is for this tick and in sequence."""
         if cmd.tick != k:
-            self._count("stale-tick" if cmd.tick < k else "future-tick")
             if cmd.tick < k and aid in self._stalled:
                 self._catching_up.add(aid)  # alive again: wait for it from the next tick on
             self._missed.discard(aid)
-            return
-        if aid in got:  # one command per agent per tick: the first plausible one is the agent's
-            self._count("duplicate")
-            return
-        if self._accept(aid, cmd, k, seqs, last):
-            got.add(aid)
-
-    def _accept(
-        self, aid: str, cmd: messages.Command, k: int, seqs: dict[str, int], last: dict[str, CommandIn]
-    ) -> bool:
-        """Apply one command for tick ``k`` if its sequence is plausible (counted if not)."""
-        reason = self.guard.check_seq(cmd.seq, seqs[aid], k - self._cmd_tick[aid])
+        reason = self.intake.take(aid, cmd, k, got)
         if reason is not None:
             self._count(reason)
-            return False
-        seqs[aid] = max(seqs[aid], cmd.seq)
-        self._cmd_tick[aid] = k
-        self.commands[aid] += 1
-        last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
-        track = self.sim.metrics.tracks[aid]
-        track.net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
-        track.links = cmd.links
-        track.rejected = dict(cmd.rejected)
-        track.fixes = dict(cmd.fixes)
-        if isinstance(cmd.transport, dict):
-            track.transport = cmd.transport
-        return True
 
     def stop(self) -> None:
         self._stop.set()
@@ -450,27 +404,20 @@ class WorldRuntime:
             return dict(sorted(self.rejected.items()))
 
     def result(self, completed: bool, wall_time: float) -> dict[str, Any]:
-        m = self.sim.metrics
         return {
+            **run_result(self.sim),
             "run": self.opts.run,
-            "scenario": self.scenario.name,
-            "seed": self.scenario.seed,
             "completed": completed,
-            "sim_time": self.sim.t,
-            "ticks": self.sim.tick,
             "wall_time": wall_time,
             "ticks_per_s": self.sim.tick / wall_time if wall_time > 0 else None,
-            "collisions": m.collisions,
             "mode": self.opts.mode,
-            "late_commands": self.late_commands,
+            "late_commands": self.intake.late_commands,
             "overruns": self.overruns,
             "timing": {k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
             "tick_ms": self._tick_percentiles(),
             "rejected": self._rejected(),
-            "commands": dict(self.commands),
+            "commands": dict(self.intake.commands),
             "events": list(self.events),
-            "trajectory_sha256": m.trajectory_sha256,
-            "agents": m.agents(),
             "config": scenario_to_dict(self.scenario),
         }
 

@@ -1,0 +1,85 @@
+"""The agent's receiving side, free of I/O: its receiver-side links, ledger, delay queue and
+message counts, around the pure ``pipeline.tick``.
+
+Both the agent process (``agents.runtime``, which hears peers over Zenoh) and the in-process runner
+(``experiments.local``, which hands each agent its peers' messages of the tick before) step an
+agent through :meth:`Receiver.step` and report it with :meth:`Receiver.command`, so the two give
+the same trajectory by construction. The messages handed in must be in (sender, sequence) order:
+each link draws its fates from its own seeded stream, in the order it is asked.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+from agents import pipeline
+from agents.config import AgentConfig
+from comms import messages
+from comms.loss import DelayQueue, Ledger, Link, compact
+
+PeerMessage = messages.Pose | messages.Obstacle
+Heard = tuple[str, str, PeerMessage]  # (sender, topic, message)
+
+
+class Receiver:
+    """One agent's links (one per peer and topic), the ledger of their fates, the queue of
+    delayed deliveries, and its counts of messages sent, heard and dropped."""
+
+    def __init__(self, config: AgentConfig) -> None:
+        self.config = config
+        self.links = {
+            (peer, topic): Link(spec, config.seed, peer, config.id, topic, config.dt)
+            for peer, topics in config.receive.items()
+            for topic, spec in topics.items()
+        }
+        self.ledger = Ledger()
+        self.delayed = DelayQueue()
+        self.sent = 0  # net messages published so far
+        self.received = 0  # peer net messages heard so far (before the loss model)
+        self.dropped = 0  # of those, dropped by the loss model
+
+    def hear(self, heard: Iterable[Heard], sense: messages.Sense) -> None:
+        """Pass each message through its link: a fate per message, in the order given; the
+        copies delivered are queued for the tick their delay says."""
+        for sender, topic, msg in heard:
+            fate = self.links[(sender, topic)].fate(msg.seq, sense.ranges.get(sender, 0.0))
+            self.ledger.record(sender, topic, msg.seq, fate)
+            self.received += 1
+            if not fate.delivered:
+                self.dropped += 1
+            for _ in range(fate.copies):
+                self.delayed.push(sense.tick + fate.delay_ticks, msg)
+
+    def step(
+        self, state: pipeline.AgentState, sense: messages.Sense, heard: Iterable[Heard]
+    ) -> tuple[pipeline.AgentState, pipeline.Outputs]:
+        """One tick: hear ``heard``, run the pipeline on what is due, count what it publishes."""
+        self.hear(heard, sense)
+        state, out = pipeline.tick(state, sense, self.delayed.pop_due(sense.tick), self.config)
+        self.sent += len(out.net)
+        return state, out
+
+    def command(
+        self,
+        tick: int,
+        state: pipeline.AgentState,
+        out: pipeline.Outputs,
+        rejected: Mapping[str, int] | None = None,
+        transport: messages.Json = None,
+    ) -> messages.Command:
+        """The ``Command`` answering the Sense of ``tick``, with the agent's statistics so far."""
+        return messages.Command(
+            tick=tick,
+            v=out.v,
+            w=out.w,
+            seq=state.seq,
+            est=out.est,
+            done=out.done,
+            sent=self.sent,
+            received=self.received,
+            dropped=self.dropped,
+            links=compact(self.ledger),
+            rejected=dict(rejected) if rejected is not None else {},
+            fixes=pipeline.fix_counts(state),
+            transport=transport,
+        )
