@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 
 JOIN_BASE = 60.0  # [s] wall time to wait for any run's agents to join
 JOIN_PER_AGENT = 2.0  # [s] more per agent (its process start-up on a loaded machine)
@@ -47,12 +47,12 @@ def wait_for(event: threading.Event, timeout: float, stop: threading.Event) -> b
     return True
 
 
-def wait_gone(alive: set[str], lock: threading.Lock, timeout: float) -> None:
-    """Wait up to ``timeout`` [s] for the set of live agents (guarded by ``lock``) to empty."""
+def wait_gone(anyone: Callable[[], bool], lock: threading.Lock, timeout: float) -> None:
+    """Wait up to ``timeout`` [s] until ``anyone()`` (asked under ``lock``) says no agent is left."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         with lock:
-            if not alive:
+            if not anyone():
                 return
         time.sleep(0.02)
 

@@ -44,6 +44,7 @@ from world.guard import CommandGuard, limits
 from world.join import PREFIX, JoinTimeoutError, join_timeout, wait_for, wait_gone
 from world.lockstep import STOP, Intake, run_result
 from world.options import WorldOptions
+from world.roster import Event, Roster
 from world.scenario import Scenario, agent_config, scenario_to_dict
 from world.sim import CommandIn, Sim
 
@@ -57,10 +58,10 @@ class WorldRuntime:
         self.sim = Sim(scenario)
         self.ids = [a.id for a in scenario.agents]
         self._cmds: queue.Queue[tuple[str, messages.Command]] = queue.Queue(MAX_QUEUED)
-        self._alive: set[str] = set()
-        self._lost_at: dict[str, float] = {}  # agent -> wall time its liveliness token went [s]
-        self._back_at: dict[str, int] = {}  # agent -> tick during which its token (re)appeared
-        self._alive_lock = threading.Lock()
+        hold_ticks = round(opts.hold_limit / self.sim.dt)  # a late agent's command is held this long
+        # who is live, stalled, crashed...: tokens from Zenoh threads, transitions in the loop
+        self.roster = Roster(self.ids, max(1, hold_ticks) if opts.realtime else hold_ticks)
+        self._alive_lock = threading.Lock()  # guards the roster and the viewers
         self._count_lock = threading.Lock()
         self._joined = threading.Event()
         self._viewers: set[str] = set()
@@ -69,10 +70,6 @@ class WorldRuntime:
         self.intake = Intake(self.sim)  # commands accepted, per agent, and what each robot drives by
         self.overruns = 0  # realtime: ticks whose own work outlasted the period
         self.events: list[dict[str, Any]] = []  # crashes, rejoins, stalls, in order
-        self._stalled: dict[str, int] = {}  # agent -> tick its commands stopped arriving in time
-        self._catching_up: set[str] = set()  # stalled agents heard from again (a stale command)
-        self._missed: set[str] = set()  # rejoining agents that were waited for and did not answer
-        self._crashed: set[str] = set()
         self.guard = CommandGuard(
             self.ids,
             {a.id: limits(a.controller) for a in scenario.agents},
@@ -113,18 +110,9 @@ class WorldRuntime:
             self._count("unknown-agent-token")
             return
         with self._alive_lock:
-            if sample.kind == zenoh.SampleKind.PUT:
-                self._alive.add(aid)
-                self._back_at[aid] = self.sim.tick
-            else:
-                self._alive.discard(aid)
-                self._lost_at[aid] = time.time()
-            if all(a in self._alive for a in self.ids):
+            self.roster.token(aid, sample.kind == zenoh.SampleKind.PUT, self.sim.tick, time.time())
+            if self.roster.joined():
                 self._joined.set()
-
-    def _live(self) -> set[str]:
-        with self._alive_lock:
-            return set(self._alive)
 
     def _on_viewer(self, sample: zenoh.Sample) -> None:
         vid = Keys.last_chunk(str(sample.key_expr))
@@ -155,9 +143,15 @@ class WorldRuntime:
         with self._count_lock:  # from Zenoh threads and the loop
             self.rejected[reason] = self.rejected.get(reason, 0) + 1
 
-    def _event(self, tick: int, agent: str, event: str, wall: float | None = None) -> None:
-        wall = time.time() if wall is None else wall
-        self.events.append({"tick": tick, "agent": agent, "event": event, "wall": round(wall, 4)})
+    def _record(self, events: tuple[Event, ...]) -> None:
+        """List the roster's events with the wall time each was observed."""
+        for ev in events:
+            wall = time.time() if ev.wall is None else ev.wall
+            entry = {"tick": ev.tick, "agent": ev.agent, "event": ev.event, "wall": round(wall, 4)}
+            self.events.append(entry)
+            if ev.event == "crashed":
+                track = self.sim.metrics.tracks[ev.agent]
+                track.crashed_at = track.crashed_at if track.crashed_at is not None else ev.tick
 
     # -- the loop
 
@@ -184,7 +178,7 @@ class WorldRuntime:
             timeout = join_timeout(len(self.ids), opts.join_timeout)
             if not wait_for(self._joined, timeout, self._stop) and not self._stop.is_set():
                 with self._alive_lock:
-                    missing = [a for a in self.ids if a not in self._alive]
+                    missing = self.roster.missing()
                 raise JoinTimeoutError(missing, timeout, total=len(self.ids))
             if not wait_for(self._viewers_joined, timeout, self._stop) and not self._stop.is_set():
                 raise JoinTimeoutError([], timeout, what="the viewer bridge")
@@ -194,7 +188,7 @@ class WorldRuntime:
             completed = not self._stop.is_set()
             state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
             if completed:  # stopped: the launcher is stopping everyone; write the result now
-                wait_gone(self._alive, self._alive_lock, 3.0)
+                wait_gone(self.roster.anyone, self._alive_lock, 3.0)
             token.undeclare()
         except JoinTimeoutError:
             started = False
@@ -228,10 +222,9 @@ class WorldRuntime:
                     self.overruns += 1
                     deadline = time.monotonic() + period
                 got = self._collect_until(k, deadline)
-                self._account_realtime(k, got, last)
             else:
                 got = self._collect(k)
-                self._account(k, got, last)
+            self._account(k, got)
             t2 = clock()
             collisions = sim.step(last)
             t3 = clock()
@@ -262,7 +255,7 @@ class WorldRuntime:
             on_tick(sim.tick, sim.t)
 
     def _finished(self, last: dict[str, CommandIn]) -> bool:
-        return all(last[a].done or a in self._crashed for a in self.ids)
+        return all(last[a].done or self.roster.down(a) for a in self.ids)
 
     def _collect_until(self, k: int, deadline: float) -> set[str]:
         """Realtime: take every command that arrives before ``deadline`` (monotonic [s]); the
@@ -288,73 +281,20 @@ class WorldRuntime:
         except queue.Empty:
             return None
 
-    def _crash(self, k: int, a: str, last: dict[str, CommandIn]) -> None:
-        """``a`` has no liveliness token: mark it crashed (once) and stop its robot."""
-        if a not in self._crashed:
-            self._crashed.add(a)
-            self._stalled.pop(a, None)
-            track = self.sim.metrics.tracks[a]
-            track.crashed_at = track.crashed_at if track.crashed_at is not None else k
-            with self._alive_lock:
-                lost = self._lost_at.get(a)
-            self._event(k, a, "crashed", lost)
-        last[a] = STOP
-
-    def _not_driving(self, k: int, a: str, live: set[str], got: set[str], last: dict[str, CommandIn]) -> bool:
-        """Crash and rejoin, for both loops: True (and ``a`` stopped) while ``a`` has no
-        liveliness token, or has one again but sent no command yet; its first command is the
-        rejoin."""
-        if a not in live:
-            self._crash(k, a, last)
-            return True
-        if a in self._crashed:
-            if a not in got:
-                last[a] = STOP  # back on Zenoh but not driving yet
-                if self._back_at.get(a, k) < k:
-                    self._missed.add(a)  # lockstep: waited for in vain, not again until heard from
-                return True
-            self._crashed.discard(a)
-            self._missed.discard(a)
-            self._event(k, a, "rejoined")
-        return False
-
-    def _account_realtime(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
-        """Crashes and rejoins as in lockstep; a robot whose newest command is older than
-        ``hold_limit`` is stopped (the motor watchdog) until a fresh one arrives."""
-        live = self._live()
-        hold_ticks = max(1, round(self.opts.hold_limit / self.sim.dt))
-        for a in self.ids:
-            if self._not_driving(k, a, live, got, last):
-                continue
-            if k - self.intake.cmd_tick[a] >= hold_ticks:  # its newest command answers an old Sense
-                if a not in self._stalled:
-                    self._stalled[a] = k
-                    self._event(k, a, "stalled")
-                last[a] = STOP
-            elif a in self._stalled:
-                self._event(k, a, "resumed")
-                del self._stalled[a]
-
-    def _account(self, k: int, got: set[str], last: dict[str, CommandIn]) -> None:
-        """Crashes (liveliness lost), rejoins, stalls (late commands) and the motor watchdog."""
-        live = self._live()
-        hold_ticks = round(self.opts.hold_limit / self.sim.dt)
-        for a in self.ids:
-            if self._not_driving(k, a, live, got, last):
-                continue
-            if a in got:
-                if a in self._stalled:
-                    self._event(k, a, "resumed")
-                    del self._stalled[a]
-                    self._catching_up.discard(a)
-                continue
-            self.intake.late_commands += 1
-            self._catching_up.discard(a)  # waited for again and late again: stalled still
-            if a not in self._stalled:
-                self._stalled[a] = k
-                self._event(k, a, "stalled")
-            if a in self._stalled and k - self._stalled[a] >= hold_ticks:
-                last[a] = STOP  # held long enough: the motor watchdog stops the robot
+    def _account(self, k: int, got: set[str]) -> None:
+        """The roster's transitions after tick ``k``'s commands (``got`` answered): crashes,
+        rejoins, stalls; the robots it says to stop are stopped (the motor watchdog)."""
+        last = self.intake.last
+        done = {a: last[a].done for a in got}
+        with self._alive_lock:  # the tokens change in Zenoh's threads
+            if self.opts.realtime:
+                out = self.roster.account_realtime(k, got, done, self.intake.cmd_tick)
+            else:
+                out = self.roster.account(k, got, done)
+        self.intake.late_commands += out.late
+        for a in out.stop:
+            last[a] = STOP
+        self._record(out.events)
 
     def _collect(self, k: int) -> set[str]:
         """Wait for the commands for tick ``k`` of every live agent that is not stalled or
@@ -363,10 +303,7 @@ class WorldRuntime:
         tick's Sense went out (it has subscribed, so this Sense reached it)."""
         got: set[str] = set()
         deadline = time.monotonic() + self.opts.lockstep_timeout
-        with self._alive_lock:
-            back = {a for a in self._crashed - self._missed if self._back_at.get(a, k) < k}
-        excluded = (self._stalled.keys() - self._catching_up) | (self._crashed - back)
-        while self._live() - excluded - got and not self._stop.is_set() and time.monotonic() < deadline:
+        while self._awaited(k) - got and not self._stop.is_set() and time.monotonic() < deadline:
             item = self._next_command(deadline)
             if item is not None:
                 self._take(*item, k, got)
@@ -378,12 +315,15 @@ class WorldRuntime:
             self._take(aid, cmd, k, got)
         return got
 
+    def _awaited(self, k: int) -> set[str]:
+        with self._alive_lock:
+            return self.roster.awaited(k)
+
     def _take(self, aid: str, cmd: messages.Command, k: int, got: set[str]) -> None:
         """Take one decoded, plausible command if it is for this tick and in sequence."""
-        if cmd.tick != k:
-            if cmd.tick < k and aid in self._stalled:
-                self._catching_up.add(aid)  # alive again: wait for it from the next tick on
-            self._missed.discard(aid)
+        if cmd.tick != k:  # alive again: a stalled one is waited for from the next tick on
+            with self._alive_lock:
+                self.roster.heard(aid, stale=cmd.tick < k)
         reason = self.intake.take(aid, cmd, k, got)
         if reason is not None:
             self._count(reason)
