@@ -1,25 +1,28 @@
 """The baseline planners of the sources (apf, dwa, vfh+, vfh+d, orca, mpc) in the same harness.
 
 Contract (shape, finite, deterministic, unknown parameters refused), the pieces the papers state
-(VFH+D's eq. (2) and decay, ORCA's peer extrapolation, the velocity adapter), and closed loops
-through ``experiments.local.run_local`` (the same Sim and pipelines as the processes), plus one
-run over real processes whose trajectory hash must equal the in-process one.
+(VFH+D's eq. (2) and decay, ORCA's peer extrapolation, the velocity adapter and its stop), and the
+issue's closed loops: every planner reaches the goal and stops in an empty room and reaches it in
+t1, ORCA keeps two head-on agents more than 2r apart, VFH+ passes a gap VFF cannot. Each over a
+family of perturbed starts through ``experiments.local.run_local`` (the same Sim and pipelines as
+the processes) and one member over real processes whose trajectory hash must equal the in-process
+one.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
-from support import rasteirinho
+from support import local_results, rasteirinho
 
+from agents.control import ControllerParams, aicardi, lookahead_target
 from agents.planning import KnownMap, PlannerView, make_planner, planner_names
-from agents.planning.velocity import from_unicycle, from_world_velocity
-from experiments.local import run_local
+from agents.planning.velocity import from_unicycle, from_world_velocity, towards
 from world.maps import lab
-from world.scenario import load_scenario
 
 NEW = ("apf", "dwa", "vfh+", "vfh+d", "orca", "mpc")
 LAB = KnownMap.from_dict(lab().known())
@@ -30,6 +33,10 @@ description = "baseline test"
 seed = 1
 duration = {duration}
 
+[perturb]
+position = 0.15
+heading = 8.0
+
 [world]
 map = "empty"
 size = [8.0, 4.0]
@@ -37,12 +44,12 @@ size = [8.0, 4.0]
 [agent_defaults]
 planner = {{ name = "{planner}" }}
 """
-ONE = """
+SHORT = """
 [[agents]]
 id = "a"
 start = [1.0, 1.0, 0.0]
-goal = [7.0, 3.0]
-"""
+goal = [3.5, 2.0]
+"""  # 2.7 m: about 20 s of simulated time
 HEAD_ON = """
 [[agents]]
 id = "a"
@@ -122,11 +129,36 @@ def test_contract_unknown_and_bad_parameters_refused(name: str) -> None:
 
 
 def test_velocity_adapter_rules() -> None:
-    plan = from_world_velocity((0.0, 0.1), (1.0, 1.0))
+    plan = from_world_velocity((0.0, 0.1), (1.0, 1.0), 0.0)
     assert plan.force == pytest.approx((0.0, 1.0)) and plan.subgoal == pytest.approx((1.0, 2.0))
-    assert from_world_velocity((0.0, 0.0), (1.0, 1.0)).force == (0.0, 0.0)
-    turn = from_unicycle(0.0, 0.5, (0.0, 0.0), 0.0, turn_time=1.0)  # a pure turn stays a turn
-    assert math.atan2(turn.force[1], turn.force[0]) == pytest.approx(0.5)
+    arc = from_unicycle(0.15, 0.5, (0.0, 0.0), 0.0, turn_time=1.0)
+    assert math.atan2(arc.force[1], arc.force[0]) == pytest.approx(0.5)  # heading after turn_time
+    # a zero speed (or one under stop_speed) is a stop: the force is perpendicular to the heading,
+    # on the side named
+    heading = 0.3
+    for stop, side in (
+        (from_world_velocity((0.0, 0.0), (1.0, 1.0), heading, fallback_side=-1.0), -1),
+        (from_world_velocity((-0.01, 0.06), (1.0, 1.0), heading, stop_speed=0.075), 1),  # its side
+        (from_unicycle(0.0, -1.0, (0.0, 0.0), heading, 1.0), -1),
+        (from_unicycle(0.07, 0.0, (0.0, 0.0), heading, 1.0, stop_speed=0.075, fallback_side=2.0), 1),
+        (towards((1.0, 1.0), (1.0, 1.0), heading, speed=0.0, side=-0.2), -1),
+        (towards((1.02, 1.0), (1.0, 1.0), heading, speed=0.02, stop_speed=0.075, side=-0.2), -1),
+    ):
+        angle = math.remainder(math.atan2(stop.force[1], stop.force[0]) - heading, 2 * math.pi)
+        assert angle == pytest.approx(side * math.pi / 2)
+    assert towards((1.02, 1.0), (1.0, 1.0), heading, speed=0.02).force == pytest.approx((1.0, 0.0))  # off
+
+
+def test_a_stop_makes_the_controller_turn_in_place_without_driving() -> None:
+    """The adapter's stop, through the agent's own look-ahead and Aicardi controller: v = 0, |ω| > 0."""
+    pose = (1.0, 1.0, 0.3)
+    stop = from_world_velocity((0.0, 0.0), pose[:2], pose[2], fallback_side=1.0)
+    params = ControllerParams()
+    out = aicardi(pose, lookahead_target(pose, (7.0, 1.0, None), stop.force, params.e_l), params)
+    assert abs(out.v) < 1e-12 and out.w == pytest.approx(params.w_max)
+    go = from_world_velocity((0.15, 0.0), pose[:2], pose[2])
+    moving = aicardi(pose, lookahead_target(pose, (7.0, 1.0, None), go.force, params.e_l), params)
+    assert moving.v > 0.1
 
 
 def test_vfh_plus_d_magnitude_is_the_papers_statements() -> None:
@@ -167,44 +199,84 @@ def test_orca_extrapolates_stale_peers_at_most_the_ttl() -> None:
 
 
 # --- closed loops -----------------------------------------------------------------------------
+# Each claim: a family of FAMILY perturbed starts in-process (``tests.support.local_results``: the
+# same Sim and pipelines as the processes) and one member over real processes (world and agents
+# as OS processes over Zenoh), whose trajectory hash must equal the in-process member's.
+
+FAMILY = range(10)  # seeds of a test family
+
+
+def family(path: Path, seeds: range = FAMILY) -> list[dict[str, Any]]:
+    return local_results(str(path), (), seeds)
+
+
+def stopped_at_goal(res: dict[str, Any], aid: str, duration: float) -> bool:
+    """Arrived without collision, declared itself done there, and the run ended before its limit."""
+    a = res["agents"][aid]
+    return bool(a["arrived"] and a["collisions"] == 0 and not a["false_done"] and res["sim_time"] < duration)
 
 
 @pytest.mark.parametrize("name", NEW)
-def test_every_baseline_reaches_the_goal_in_an_empty_room(name: str, tmp_path: Path) -> None:
-    res = run_local(load_scenario(room(tmp_path, name, ONE))).result
-    a = res["agents"]["a"]  # type: ignore[index]
-    assert a["arrived"] and a["collisions"] == 0
+def test_every_baseline_reaches_the_goal_in_an_empty_room_and_stops(name: str, tmp_path: Path) -> None:
+    runs = family(room(tmp_path, name, SHORT, duration=60.0))
+    assert [stopped_at_goal(r, "a", 60.0) for r in runs] == [True] * len(FAMILY)
 
 
+@pytest.mark.parametrize("name", NEW)
+def test_every_baseline_reaches_the_goal_in_an_empty_room_over_real_processes(
+    name: str, tmp_path: Path
+) -> None:
+    f = room(tmp_path, name, SHORT, duration=60.0)
+    (local,) = family(f, range(1))
+    run = rasteirinho("run", str(f), "--seed", "0", "--quiet", out=tmp_path / "out", timeout=400.0)
+    assert run.status == 0, run.stderr
+    assert run.result is not None and stopped_at_goal(run.result, "a", 60.0)
+    assert run.result["trajectory_sha256"] == local["trajectory_sha256"]
+
+
+# mpc costs about 10 s of CPU per t1 member (one IPOPT solve per tick for ~1000 ticks): its t1 claim
+# is one member here; the families of docs/compare hold its rates.
 @pytest.mark.parametrize("name", NEW)
 def test_every_baseline_reaches_the_goal_in_t1(name: str) -> None:
-    res = run_local(load_scenario("t1", [f'agent_defaults.planner={{name="{name}"}}'])).result
-    a = res["agents"]["a"]  # type: ignore[index]
-    assert a["arrived"] and a["collisions"] == 0
+    runs = local_results(
+        "t1", [f'agent_defaults.planner={{name="{name}"}}'], range(1) if name == "mpc" else FAMILY
+    )
+    for r in runs:
+        a = r["agents"]["a"]
+        assert a["arrived"] and a["collisions"] == 0, r["seed"]
 
 
 def test_orca_keeps_two_head_on_agents_apart(tmp_path: Path) -> None:
-    res = run_local(load_scenario(room(tmp_path, "orca", HEAD_ON))).result
-    agents = res["agents"]  # type: ignore[index]
-    for a in agents.values():
-        assert a["arrived"] and a["collisions"] == 0
-        assert a["min_agent_distance"] > 2 * RADIUS
+    for r in family(room(tmp_path, "orca", HEAD_ON)):
+        for a in r["agents"].values():
+            assert a["arrived"] and a["collisions"] == 0
+            assert a["min_agent_distance"] > 2 * RADIUS
 
 
-def test_vfh_plus_passes_a_gap_vff_cannot(tmp_path: Path) -> None:
-    vfh = run_local(load_scenario(room(tmp_path, "vfh+", GAP_AGENT, GAP, 150.0))).result["agents"]["a"]  # type: ignore[index]
-    vff = run_local(load_scenario(room(tmp_path, "vff", GAP_AGENT, GAP, 150.0))).result["agents"]["a"]  # type: ignore[index]
-    assert vfh["arrived"] and vfh["collisions"] == 0
-    assert not vff["arrived"]
-    assert vff["final_pose"][0] < 4.0  # VFF never got through the wall at x = 4
-
-
-def test_orca_over_real_processes_matches_the_in_process_run(tmp_path: Path) -> None:
+def test_orca_head_on_over_real_processes_matches_the_in_process_run(tmp_path: Path) -> None:
     f = room(tmp_path, "orca", HEAD_ON)
-    local = run_local(load_scenario(f)).result
-    run = rasteirinho("run", str(f), "--quiet", out=tmp_path / "out", timeout=400.0)
+    (local,) = family(f, range(1))
+    run = rasteirinho("run", str(f), "--seed", "0", "--quiet", out=tmp_path / "out", timeout=400.0)
     assert run.status == 0, run.stderr
     assert run.result is not None
     assert run.result["trajectory_sha256"] == local["trajectory_sha256"]
     for a in run.result["agents"].values():
         assert a["min_agent_distance"] > 2 * RADIUS
+
+
+def test_vfh_plus_passes_a_gap_vff_cannot(tmp_path: Path) -> None:
+    vfh = family(room(tmp_path, "vfh+", GAP_AGENT, GAP, 150.0))
+    vff = family(room(tmp_path, "vff", GAP_AGENT, GAP, 150.0))
+    for a in (r["agents"]["a"] for r in vfh):
+        assert a["arrived"] and a["collisions"] == 0
+    for a in (r["agents"]["a"] for r in vff):
+        assert not a["arrived"] and a["final_pose"][0] < 4.0  # VFF never got through the wall at x = 4
+
+
+def test_vfh_plus_gap_over_real_processes_matches_the_in_process_run(tmp_path: Path) -> None:
+    f = room(tmp_path, "vfh+", GAP_AGENT, GAP, 150.0)
+    (local,) = family(f, range(1))
+    run = rasteirinho("run", str(f), "--seed", "0", "--quiet", out=tmp_path / "out", timeout=400.0)
+    assert run.status == 0, run.stderr
+    assert run.result is not None and run.result["agents"]["a"]["arrived"]
+    assert run.result["trajectory_sha256"] == local["trajectory_sha256"]

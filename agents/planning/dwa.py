@@ -40,7 +40,8 @@ map is under the robot ``radius``, to a point under radius + ``point_radius``, t
 radius + its radius. The current (v_a, ω_a) is not in the view: it is estimated from the pose
 change since the previous call (kept in ``Plan.memory``); on the first call it is (0, 0).
 The chosen (v, ω) becomes the Plan through ``agents.planning.velocity.from_unicycle``. When no
-sample is admissible the robot turns in place towards the goal side (ω = ±w_max, v = 0).
+sample is admissible the robot turns in place towards the goal side (ω = ±w_max, v = 0, which
+the adapter makes a turn in place; with ``stop_speed`` > 0 so is any v below it).
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ from typing import ClassVar, Literal
 import numpy as np
 
 from agents.planning.base import Plan, PlannerView, check_fields, make_plan, register
-from agents.planning.velocity import at_goal, from_unicycle
+from agents.planning.velocity import at_goal, from_unicycle, goal_side
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -103,10 +104,11 @@ class Dwa:
     smooth: bool = True  # σ, the [1 2 1] smoothing of the objective [-]
     speed: Literal["controller", "window"] = "controller"  # what v the search spans (see doc)
     scan_memory: float = 2.0  # camera points are kept this long (0: this frame only) [s] (our choice)
+    stop_speed: float = 0.0  # a planner speed under this is a stop, a turn in place (ours; 0: off) [m/s]
 
     def __post_init__(self) -> None:
         check_fields(self)
-        for name in ("alpha", "beta", "gamma", "radius", "point_radius"):
+        for name in ("alpha", "beta", "gamma", "radius", "point_radius", "stop_speed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"planner parameter {name!r} must be >= 0, got {getattr(self, name)!r}")
         for name in ("v_max", "w_max", "acc_v", "acc_w", "brake", "dt", "sim_time", "dist_cap", "turn_time"):
@@ -222,13 +224,18 @@ class Dwa:
             k = int(np.argmax(np.where(ok, total, -np.inf)))
             vc, wc = float(v.ravel()[k]), float(w.ravel()[k])
         else:
-            g = view.goal
-            side = math.remainder(
-                math.atan2(g[1] - view.position[1], g[0] - view.position[0]) - view.heading, 2 * math.pi
-            )
-            vc, wc = 0.0, math.copysign(self.w_max, side)
+            vc, wc = 0.0, math.copysign(self.w_max, goal_side(view))
         memory["cmd"] = (vc, wc)
-        return from_unicycle(vc, wc, view.position, view.heading, self.turn_time, memory=memory)
+        return from_unicycle(
+            vc,
+            wc,
+            view.position,
+            view.heading,
+            self.turn_time,
+            self.stop_speed,
+            goal_side(view),
+            memory=memory,
+        )
 
 
 def _smooth(a: np.ndarray) -> np.ndarray:

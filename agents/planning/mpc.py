@@ -25,8 +25,11 @@ closer than its radius sum); a constraint is then violated as little as the cost
 
 Warm start: the previous tick's controls shifted by one step (``Plan.memory``); the NLP is built
 once per parameter set and cached. Output: the predicted position ``lead`` steps ahead becomes
-the Plan's direction (``agents.planning.velocity.towards``). If IPOPT fails the first control of
-the returned iterate is still used (it is bounded). Default N = 10, h = 0.2 s (2 s ahead).
+the Plan's direction (``agents.planning.velocity.towards``); when that point is the robot's own
+position (the MPC stands still), or, with ``stop_speed`` > 0, reaching it takes a mean speed below
+``stop_speed``, the robot turns in place on the side of the first ω instead.
+If IPOPT fails the first control of the returned iterate is still used (it is bounded).
+Default N = 10, h = 0.2 s (2 s ahead).
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ import casadi as ca
 import numpy as np
 
 from agents.planning.base import Plan, PlannerView, check_fields, make_plan, register
-from agents.planning.velocity import at_goal, towards
+from agents.planning.velocity import at_goal, goal_side, towards
 
 FAR = 30.0  # an unused obstacle slot sits this far from the robot [m]
 
@@ -105,6 +108,7 @@ class Mpc:
     point_radius: float = 0.05  # [m]
     peer_ttl: float = 2.0  # a peer's pose is extrapolated at most this long [s]
     lead: int = 5  # the predicted position this many steps ahead gives the direction [-]
+    stop_speed: float = 0.0  # a planner speed under this is a stop, a turn in place (ours; 0: off) [m/s]
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -126,6 +130,7 @@ class Mpc:
             "n_map",
             "n_points",
             "n_agents",
+            "stop_speed",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"planner parameter {name!r} must be >= 0, got {getattr(self, name)!r}")
@@ -208,4 +213,15 @@ class Mpc:
         u, path, ok = self.solve(view)
         q = path[self.lead - 1]
         memory = {"u": tuple(map(tuple, u.tolist())), "path": tuple(map(tuple, path.tolist())), "success": ok}
-        return towards((float(q[0]), float(q[1])), view.position, view.heading, memory=memory)
+        speed = math.hypot(q[0] - view.position[0], q[1] - view.position[1]) / (self.lead * self.step)
+        w0 = float(u[0, 1])
+        side = w0 if abs(w0) > 1e-9 else goal_side(view)
+        return towards(
+            (float(q[0]), float(q[1])),
+            view.position,
+            view.heading,
+            speed,
+            self.stop_speed,
+            side,
+            memory=memory,
+        )

@@ -20,7 +20,9 @@ away: each computes its own, which is what makes ORCA reciprocal). RVO2 computes
 
 Mapping (vx, vy) to the unicycle: the velocity's direction becomes the Plan's force direction
 (``agents.planning.velocity.from_world_velocity``); the Aicardi controller turns towards it and
-sets the speed itself. Defaults: RVO2's example values for neighbours (10 within 3 m), the
+sets the speed itself; a zero velocity (ORCA asks to stand still), or with ``stop_speed`` > 0 any
+slower than it, becomes a turn in place towards its side (the goal's side for a zero velocity).
+Defaults: RVO2's example values for neighbours (10 within 3 m), the
 time horizons 3 s (agents) and 1.5 s (obstacles) [our choice, for 0.15 m/s robots], v_max
 0.15 m/s, radius 0.2 m + 0.1 m margin.
 """
@@ -36,7 +38,7 @@ import pyrvo
 
 from agents.planning.base import Plan, PlannerView, check_fields, make_plan, register
 from agents.planning.grid import KnownMap
-from agents.planning.velocity import at_goal, from_world_velocity
+from agents.planning.velocity import at_goal, from_world_velocity, goal_side
 
 
 @functools.lru_cache(maxsize=8)
@@ -81,13 +83,14 @@ class Orca:
     obstacle_range: float = 1.5  # map rectangles within this of the robot are obstacles [m]
     point_radius: float = 0.05  # half side of an obstacle point's square [m]
     peer_ttl: float = 2.0  # a peer's pose is extrapolated at most this long [s]
+    stop_speed: float = 0.0  # a planner speed under this is a stop, a turn in place (ours; 0: off) [m/s]
 
     def __post_init__(self) -> None:
         check_fields(self)
         for name in ("v_max", "time_horizon", "time_horizon_obst", "neighbor_dist", "dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"planner parameter {name!r} must be > 0, got {getattr(self, name)!r}")
-        for name in ("radius", "margin", "obstacle_range", "point_radius", "peer_ttl"):
+        for name in ("radius", "margin", "obstacle_range", "point_radius", "peer_ttl", "stop_speed"):
             if getattr(self, name) < 0:
                 raise ValueError(f"planner parameter {name!r} must be >= 0, got {getattr(self, name)!r}")
         if self.max_neighbors < 1:
@@ -161,4 +164,5 @@ class Orca:
             return make_plan({}, view.goal, view.memory)
         vel = self.solve(view)
         memory = {"pose": (view.position[0], view.position[1], view.t), "velocity": vel}
-        return from_world_velocity(vel, view.position, memory=memory)
+        p = view.position
+        return from_world_velocity(vel, p, view.heading, self.stop_speed, goal_side(view), memory=memory)
