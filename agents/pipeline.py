@@ -50,6 +50,9 @@ class AgentState:
     seq: int = -1  # last net sequence number published
     done: bool = False
     force: tuple[float, float] | None = None  # the filtered force the controller steered by last
+    # camera = "all-points": the last frame's unknown camera points (world frame [m]) and when
+    # they were seen [s], held for the sensor's hold_time when the view shows nothing unknown
+    camera: tuple[np.ndarray, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -133,6 +136,29 @@ def _scan(depth: np.ndarray, est: tuple[float, float, float], config: AgentConfi
     return np.column_stack((est[0] + c * px - s * py, est[1] + s * px + c * py))
 
 
+def _camera_points(
+    state: AgentState,
+    depth: np.ndarray,
+    est: tuple[float, float, float],
+    t: float,
+    config: AgentConfig,
+    known: Callable[[np.ndarray], np.ndarray],
+) -> tuple[AgentState, np.ndarray | None]:
+    """``camera = "all-points"`` (the dissertation's eqs. 11-12): every camera point of this frame
+    that is not the known map or a peer (as perception drops them), or, when there is none, the
+    last frame's points for the sensor's hold time ("maintain the repulsion forces for a
+    predefined time, in case it does not notice any more obstacles")."""
+    pts = _scan(depth, est, config)
+    if len(pts):
+        pts = pts[known(pts) > config.perception.map_margin]
+    if len(pts):
+        return replace(state, camera=(pts, t)), pts
+    held = state.camera
+    if held is not None and t - held[1] <= config.perception.hold_time:
+        return state, held[0]
+    return replace(state, camera=None), None
+
+
 def _nearest(points: np.ndarray, est: tuple[float, float, float]) -> np.ndarray:
     """(1, 2): the point of a peer's shared obstacle face nearest this robot. A shared obstacle
     repels like one's own held point: from its nearest point, once (``perception``)."""
@@ -150,13 +176,18 @@ def tick(
     ekf, est = _localize(state, sense, config)
     state = _forget(_absorb(replace(state, ekf=ekf), inbox), t, config)
     depth = messages.unpack_f32(sense.depth)
+    known = _known(state, config)
     perception, detection = perceive(
-        state.perception, depth, config.angles, config.axial, est, t, config.perception, _known(state, config)
+        state.perception, depth, config.angles, config.axial, est, t, config.perception, known
     )
     state = replace(state, perception=perception)
+    all_points = getattr(config.planner, "camera", "nearest") == "all-points"
+    camera: np.ndarray | None = None
+    if all_points:
+        state, camera = _camera_points(state, depth, est, t, config, known)
 
     points = [_nearest(s.points, est) for _, s in sorted(state.shared.items()) if len(s.points)]
-    if detection is not None:
+    if detection is not None and not all_points:  # with all points, eq. 13's reduction is not used
         points.append(np.array([[detection.x, detection.y]]))
     pts = np.vstack(points) if points else np.zeros((0, 2))
     agents = np.array([[p.x, p.y, p.radius] for _, p in sorted(state.peers.items())]).reshape(-1, 3)
@@ -181,6 +212,7 @@ def tick(
             t=t,
             velocities=velocities,
             scan=scan,
+            camera_points=camera,
         )
         plan = config.planner.plan(view)
         force = smooth_force(state.force, plan.force, config.dt, config.controller.force_tau)

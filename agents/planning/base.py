@@ -77,6 +77,10 @@ class PlannerView:
     # Optional, for the histogram planners (vfh+, vfh+d): every valid depth-camera reading of this
     # frame as a world-frame point, (K, 2) [m]; filled only for planners with ``uses_scan = True``.
     scan: np.ndarray | None = None
+    # Optional, for ``camera = "all-points"``: every camera point of this frame that is not the
+    # known map or a peer reporting its pose (or the last such frame, held), (J, 2) [m]; None
+    # with the default ``camera = "nearest"``, which sees the camera only through ``points``.
+    camera_points: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -140,6 +144,9 @@ class PlannerParams:
     point_d_max: float | None = None  # danger distance of points and agents; None = d_max [m]
     map_fov_deg: float = 360.0  # known-map cells repel only within ±fov/2 of the heading [deg]
     agent_tiebreak: Literal["none", "right-hand"] = "none"  # head-on symmetry breaking (forces) [-]
+    # what the camera contributes: its nearest point, held (eq. 13, the default), or the mean
+    # repulsion of every point it sees (eqs. 11-12, the dissertation's first approach; forces)
+    camera: Literal["nearest", "all-points"] = "nearest"
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -12,6 +12,14 @@ Plain-float helpers, each one term of the resultant:
   "sum" and "strongest": the sum, so two distinct shared obstacles both push and a duplicate of
   one point (the same obstacle seen by the robot and shared by a peer) at most doubles its push.
 
+``camera_repulsion`` (``camera = "all-points"``, off by default): the dissertation's first Kinect
+approach, "the repulsion force as a sum of all points" whose resultant "is given by the mean of a
+sum of forces, corresponding to all points" (its eqs. 11-12):
+(1/J) Σ_j K_rep U(|p - c_j|) n̂_j over the J camera points c_j of the frame (one per depth column,
+eq. 10's column minimum) that are neither the known map nor a peer reporting its pose. It is
+added to the "points" component; the nearest-point reduction that replaced it (eq. 13) is then
+not used (``agents.pipeline``), while the peers' shared points still repel as points.
+
 ``agent_tiebreak`` (OUR ADDITION, off by default): the dissertation's agents meet slightly
 misaligned, which breaks the symmetry; exactly head-on, equal repulsions stop both robots. The
 "right-hand" rule (as ships and pedestrians keep right) is described at ``agent_repulsion``.
@@ -104,9 +112,28 @@ def agent_repulsion(
 TIEBREAK_AHEAD = math.cos(math.radians(60.0))  # an agent within ±60° of the goal direction is ahead
 
 
+def camera_repulsion(points: np.ndarray | None, p: Vec, prm: PlannerParams, horizon: float) -> Vec:
+    """(1/J) Σ_j K_rep U(d_j) n̂_j over the camera's J points (eqs. 11-12); zero with none."""
+    if points is None or len(points) == 0:
+        return ZERO
+    d = np.hypot(p[0] - points[:, 0], p[1] - points[:, 1])
+    ok = (d > 0) & (d <= horizon)
+    if not ok.any():
+        return ZERO
+    u = danger(d[ok], prm.d_min, prm.point_reach, prm.alpha) / d[ok]
+    n = len(points)
+    fx = float(np.sum(u * (p[0] - points[ok, 0]))) / n
+    fy = float(np.sum(u * (p[1] - points[ok, 1]))) / n
+    return prm.k_rep * fx, prm.k_rep * fy
+
+
 def dynamic_terms(view: PlannerView, prm: PlannerParams, horizon: float) -> dict[str, Vec]:
     """The "points" and "agents" components, common to every variant."""
+    pts = point_repulsion(view.points, view.position, prm, horizon)
+    if prm.camera == "all-points":
+        cx, cy = camera_repulsion(view.camera_points, view.position, prm, horizon)
+        pts = (pts[0] + cx, pts[1] + cy)
     return {
-        "points": point_repulsion(view.points, view.position, prm, horizon),
+        "points": pts,
         "agents": agent_repulsion(view.agents, view.position, prm, horizon, view.goal),
     }
