@@ -18,18 +18,25 @@ Measures, per agent (from the true trajectory and the planner's components, per 
   (two-agent scenarios);
 - ``deviation``: the largest distance [m] of the robot from the straight line from its start to
   its goal; ``deviated`` means above ``DEVIATED`` (0.25 m);
-- ``oscillation``: heading-rate sign changes per metre (result.json's).
+- ``swerve_time``: seconds from the first reaction until the robot is more than ``DEVIATED`` off
+  its start-goal line (None: it never reacted, or never got that far off afterwards); the
+  shorter, the more abrupt the deviation;
+- ``oscillation``: heading-rate sign changes per metre (result.json's); ``chatter_v`` and
+  ``chatter_w``: the commanded speed-change and turn-rate sign changes per metre (result.json's).
 Per run: ``min_separation`` (centre to centre, two agents), ``crossed`` (the two paths intersect
 as curves), ``collisions``.
 """
 
 from __future__ import annotations
 
+import argparse
+import csv
 import dataclasses
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import stats
@@ -58,6 +65,9 @@ class AgentOutcome:
     deviation: float  # [m]
     oscillation: float  # [1/m]
     path_length: float  # [m]
+    swerve_time: float | None  # first reaction to DEVIATED off the line [s]
+    chatter_v: float  # [1/m]
+    chatter_w: float  # [1/m]
     min_clearance: float | None  # robot rim to the nearest static shape [m]
     collisions: int
     clearance_to: Mapping[str, float]  # robot rim to each static shape, by name prefix [m]
@@ -141,7 +151,11 @@ def measure(s: Scenario) -> RunOutcome:
     assert isinstance(metrics, dict)
     for i, spec in enumerate(s.agents):
         a, xy, m = spec.id, tracks[spec.id], metrics[spec.id]
-        react_d = None
+        react_d = swerve = None
+        if True in felt[a]:
+            k = felt[a].index(True)
+            off = np.nonzero(line_distances(xy[k:], spec.start[:2], spec.goal) > DEVIATED)[0]
+            swerve = float(off[0] * dt) if len(off) else None
         if True in felt[a] and len(ids) >= 2:
             k = felt[a].index(True)
             other = tracks[ids[1 - i]] if len(ids) == 2 else None
@@ -158,6 +172,9 @@ def measure(s: Scenario) -> RunOutcome:
             deviation=line_deviation(xy, spec.start[:2], spec.goal),
             oscillation=float(m["oscillation"]),
             path_length=float(m["path_length"]),
+            swerve_time=swerve,
+            chatter_v=float(m["chatter_v"]),
+            chatter_w=float(m["chatter_w"]),
             min_clearance=m["min_clearance"],
             collisions=int(m["collisions"]),
             clearance_to=shape_clearances(s, xy, spec.radius),
@@ -212,12 +229,17 @@ def stalled_at_end(xy: np.ndarray, goal: tuple[float, float], dt: float) -> bool
     return len(gain) > 0 and float(gain[-1]) < STALL_GAIN
 
 
-def line_deviation(xy: np.ndarray, start: Sequence[float], goal: Sequence[float]) -> float:
-    """Largest distance [m] from the points to the segment start-goal."""
+def line_distances(xy: np.ndarray, start: Sequence[float], goal: Sequence[float]) -> np.ndarray:
+    """(N,) distance [m] from each point to the segment start-goal."""
     a, b = np.asarray(start[:2], float), np.asarray(goal[:2], float)
     e = b - a
     t = np.clip(((xy - a) @ e) / float(e @ e), 0.0, 1.0)
-    return float(np.hypot(*(xy - (a + t[:, None] * e)).T).max())
+    return np.hypot(*(xy - (a + t[:, None] * e)).T)
+
+
+def line_deviation(xy: np.ndarray, start: Sequence[float], goal: Sequence[float]) -> float:
+    """Largest distance [m] from the points to the segment start-goal."""
+    return float(line_distances(xy, start, goal).max())
 
 
 def paths_cross(p: np.ndarray, q: np.ndarray, step: int = 5) -> bool:
@@ -268,3 +290,50 @@ def run_rate(runs: Sequence[RunOutcome], pred: Callable[[RunOutcome], bool]) -> 
 def without(s: Scenario, keep: str) -> Scenario:
     """The scenario with only agent ``keep`` (the same start): the solo control."""
     return dataclasses.replace(s, agents=tuple(a for a in s.agents if a.id == keep))
+
+
+MEMBER_FIELDS = (
+    "arrived", "time_to_goal", "stuck", "first_stall", "reacted", "react_distance", "deviation",
+    "swerve_time", "oscillation", "chatter_v", "chatter_w", "path_length", "min_clearance", "collisions",
+)  # fmt: skip
+
+
+def write_members(out: Path, label: str, runs: Sequence[RunOutcome], overrides: Sequence[str] = ()) -> None:
+    """Append one row per run and agent to ``out/members.csv`` (the header when it is new)."""
+    out.mkdir(parents=True, exist_ok=True)
+    dest = out / "members.csv"
+    new = not dest.exists()
+    with dest.open("a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(("label", "overrides", "scenario", "seed", "agent", *MEMBER_FIELDS,
+                        "min_separation", "run_collisions", "trajectory_sha256"))  # fmt: skip
+        for r in runs:
+            for agent, o in sorted(r.agents.items()):
+                w.writerow((label, " ".join(overrides), r.scenario, r.seed, agent,
+                            *(getattr(o, k) for k in MEMBER_FIELDS), r.min_separation, r.collisions,
+                            r.sha))  # fmt: skip
+
+
+def main() -> None:
+    """``python -m experiments.fidelity NAME --seeds N [--seed-base S] [--set KEY=VALUE ...]
+    [--duration S] --label L --out DIR [--jobs J]``: measure members S..S+N-1 of the family in
+    process and append them to ``DIR/members.csv`` under ``L`` (for the measures a sweep's
+    result.json does not carry, such as ``swerve_time``)."""
+    ap = argparse.ArgumentParser(description="Measure a family of perturbed starts in process.")
+    ap.add_argument("name")
+    ap.add_argument("--seeds", type=int, required=True)
+    ap.add_argument("--seed-base", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--duration", type=float, default=None, help="[s]")
+    ap.add_argument("--label", required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--jobs", type=int, default=1)
+    a = ap.parse_args()
+    seeds = range(a.seed_base, a.seed_base + a.seeds)
+    runs = family(a.name, seeds, tuple(a.set), a.duration, jobs=a.jobs)
+    write_members(a.out, a.label, runs, a.set)
+
+
+if __name__ == "__main__":
+    main()

@@ -6,7 +6,10 @@ run and agent: the swept values, seed, arrived, time to goal, oscillation, path 
 clearance, minimum agent distance, collisions) and prints, per grid point, each agent's arrival
 rate and the collision-free rate with Wilson 95% intervals, and medians of the rest.
 ``members.csv`` is small and is what the committed tables are computed from: ``--from-csv``
-prints the tables again from it alone.
+prints the tables again from it alone. ``--chatter`` reads only ``DIR/runs.csv`` and prints, per
+grid point, the chattering (``chatter_v``, ``chatter_w``: medians and maxima over every agent),
+the rate of runs whose every agent stays under the bound ``CHATTER_BOUND`` (docs/fidelity.md),
+arrivals and collision-free runs, and Fisher's test of the first point's rate against the last's.
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ import statistics
 from collections import defaultdict
 from pathlib import Path
 
-from experiments.fidelity import rate
+from experiments.fidelity import fisher, rate
+
+CHATTER_BOUND = 0.4 / 0.15  # γ / v_max: one reversal per 0.375 m, full speed for 1/γ [1/m]
 
 FIELDS = (
     "arrived",
@@ -88,12 +93,50 @@ def table(name: str, rows: list[dict[str, object]]) -> str:
     return "\n".join(lines)
 
 
+def chatter(sweep: Path, bound: float = CHATTER_BOUND) -> str:
+    """The chattering table of a sweep's runs.csv (see the module doc)."""
+    rows = list(csv.DictReader((sweep / "runs.csv").open()))
+    header = list(rows[0])
+    swept = header[1 : header.index("seed")]
+    agents = sorted({k.split(".")[0] for k in header if k.endswith(".chatter_v")})
+    lines = [
+        f"{sweep.name} | point | n | chatter_v median / max [1/m] | chatter_w median / max [1/m] | "
+        f"every agent <= {bound:.2f}/m | every agent arrived | collision-free",
+        "|".join(["---"] * 8),
+    ]
+    rates = []
+    for point in sorted({r["point"] for r in rows}):
+        rs = [r for r in rows if r["point"] == point]
+        cv = [float(r[f"{a}.chatter_v"]) for r in rs for a in agents]
+        cw = [float(r[f"{a}.chatter_w"]) for r in rs for a in agents]
+        under = rate(
+            all(max(float(r[f"{a}.chatter_v"]), float(r[f"{a}.chatter_w"])) <= bound for a in agents)
+            for r in rs
+        )
+        arrived = rate(all(r[f"{a}.arrived"] in ("1", "True") for a in agents) for r in rs)
+        free = rate(int(r["collisions"]) == 0 for r in rs)
+        label = ", ".join(f"{k}={rs[0][k]}" for k in swept) or "as written"
+        rates.append(under)
+        lines.append(
+            f"{label} | {point} | {len(rs)} | {statistics.median(cv):.2f} / {max(cv):.2f} | "
+            f"{statistics.median(cw):.2f} / {max(cw):.2f} | {under} | {arrived} | {free}"
+        )
+    if len(rates) >= 2:
+        lines.append(f"under the bound, first vs last point: Fisher p = {fisher(rates[0], rates[-1]):.2g}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--from-csv", action="store_true", help="read DIR/members.csv instead of the runs")
+    ap.add_argument("--chatter", action="store_true", help="the chattering table from DIR/runs.csv")
     args = ap.parse_args()
     for d in args.dirs:
+        if args.chatter:
+            print(chatter(d))
+            print()
+            continue
         if args.from_csv:
             rows: list[dict[str, object]] = list(csv.DictReader((d / "members.csv").open()))
         else:
