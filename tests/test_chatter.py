@@ -1,38 +1,37 @@
-"""Chattering when agents meet (world/metrics.py chatter_v, agents/smoothing.py force filter).
+"""The force filter (agents/smoothing.py, ``controller.force_tau``) on its own.
 
-The plain algorithm (the sources' alpha = 0 field) reverses its speed many times per metre where
-two robots meet; the force filter (``controller.force_tau``, our option, off by default)
-spreads the force's jump over time. Over a perturbed t3 family the filter must cut the speed
-reversals, with no collision and every robot arriving.
+The family claim (the filter at τ = 1/γ keeps t3, t4 and S5 under the chattering bound, the
+sources' field far above it) is ``test_fidelity.test_the_force_filter_keeps_the_meeting_smooth``.
+Here: the filter is a first-order lag with the stated time constant, and off means off.
 """
 
 from __future__ import annotations
 
-from statistics import mean
+import math
 
-from scipy import stats
+import pytest
 
-from experiments.local import run_local
-from world.scenario import load_scenario
+from agents.smoothing import smooth_force
 
-MEMBERS = range(1, 11)
-
-
-def _family(tau: float) -> list[dict]:
-    out = []
-    for seed in MEMBERS:
-        r = run_local(
-            load_scenario("t3", [f"seed={seed}", f"agent_defaults.controller.force_tau={tau}"])
-        ).result
-        out += list(r["agents"].values())
-    return out
+DT = 0.1  # [s]
 
 
-def test_force_filter_cuts_speed_reversals_where_agents_meet() -> None:
-    plain, filtered = _family(0.0), _family(1.0)
-    assert all(m["arrived"] and m["collisions"] == 0 for m in filtered)
-    assert mean(m["chatter_v"] for m in filtered) < 0.5 * mean(m["chatter_v"] for m in plain)
-    u = stats.mannwhitneyu(
-        [m["chatter_v"] for m in filtered], [m["chatter_v"] for m in plain], alternative="less"
-    )
-    assert u.pvalue < 0.01
+def test_off_passes_the_force_through() -> None:
+    assert smooth_force((1.0, 2.0), (-3.0, 4.0), DT, 0.0) == (-3.0, 4.0)
+    assert smooth_force(None, (-3.0, 4.0), DT, 2.5) == (-3.0, 4.0)  # the first tick starts on F(0)
+
+
+@pytest.mark.parametrize("tau", [1.0, 2.5])
+def test_a_jump_of_the_force_is_spread_over_its_time_constant(tau: float) -> None:
+    """A force that jumps from +1 to -1 (the look-ahead goal leaping behind the robot) crosses
+    zero only after about τ ln 2 and is 1 - e^-1 of the way after τ, as tau dF/dt = F_in - F."""
+    f: tuple[float, float] = (1.0, 0.0)
+    crossed = None
+    for k in range(1, round(5 * tau / DT) + 1):
+        f = smooth_force(f, (-1.0, 0.0), DT, tau)
+        if crossed is None and f[0] <= 0.0:
+            crossed = k * DT
+        if k == round(tau / DT):
+            assert 2.0 * (1.0 - math.exp(-1.0)) == pytest.approx(1.0 - f[0], rel=0.05)
+    assert crossed == pytest.approx(tau * math.log(2.0), abs=2 * DT)
+    assert f[0] == pytest.approx(-1.0, abs=0.02)
