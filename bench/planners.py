@@ -13,6 +13,13 @@ The baselines (apf, dwa, vfh+, vfh+d, orca, mpc) see the peers' velocities and a
 points too; for mpc a call is one warm-started IPOPT solve, so its figure is the solve time.
 
 Run: ``.venv/bin/python bench/planners.py`` (``--calls N``, ``--repeat R``).
+
+``--mpc-loop SCENARIO --horizons 10,15`` instead times mpc's solve inside a closed loop (the
+in-process runner, ``experiments.local``, seed 0 of the scenario with mpc as every agent's planner
+at horizon N and its other defaults): every ``Mpc.solve`` call's CPU time of the calling thread
+(``time.thread_time``, which other processes' load does not inflate, unlike wall time), reported
+as median, 90th percentile and maximum, and the median as a share of the control period (the
+world's dt). The loop warm-starts like the agents do, so this is the figure that must fit the tick.
 """
 
 from __future__ import annotations
@@ -75,9 +82,48 @@ def main(calls: int, repeat: int) -> None:
             print(f"{label:<44} {steady:>12.1f} {fresh:>12.1f}   {', '.join(active)}")
 
 
+def mpc_loop(scenario: str, horizons: list[int]) -> None:
+    """Median / p90 / max CPU time of one mpc solve per tick in a closed loop, per horizon."""
+    from agents.planning import mpc
+    from experiments.local import run_local
+    from world.scenario import load_scenario
+
+    original = mpc.Mpc.solve
+    head = ("horizon", "solves", "median [ms]", "p90 [ms]", "max [ms]", "median/dt")
+    print(" ".join(f"{h:>12}" for h in head))
+    for n in horizons:
+        times: list[float] = []
+
+        def timed(
+            self: mpc.Mpc, view: PlannerView, times: list[float] = times
+        ) -> tuple[np.ndarray, np.ndarray, bool]:
+            t0 = time.thread_time()
+            out = original(self, view)
+            times.append(time.thread_time() - t0)
+            return out
+
+        mpc.Mpc.solve = timed  # type: ignore[method-assign]
+        try:
+            sc = load_scenario(scenario, [f'agent_defaults.planner={{name="mpc", horizon={n}}}', "seed=0"])
+            dt = sc.world.dt
+            run_local(sc)
+        finally:
+            mpc.Mpc.solve = original  # type: ignore[method-assign]
+        ms = sorted(t * 1e3 for t in times[1:])  # the first call builds the NLP
+        med = statistics.median(ms)
+        p90 = ms[int(0.9 * (len(ms) - 1))]
+        row = (n, len(ms), f"{med:.1f}", f"{p90:.1f}", f"{ms[-1]:.1f}", f"{med / (dt * 1e3):.2f}")
+        print(" ".join(f"{c:>12}" for c in row))
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--calls", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--mpc-loop", metavar="SCENARIO", help="time mpc's solves in a closed loop instead")
+    parser.add_argument("--horizons", default="10,15", help="mpc horizons for --mpc-loop, comma-separated")
     args = parser.parse_args()
-    main(args.calls, args.repeat)
+    if args.mpc_loop:
+        mpc_loop(args.mpc_loop, [int(h) for h in args.horizons.split(",")])
+    else:
+        main(args.calls, args.repeat)
