@@ -10,6 +10,11 @@ prints the tables again from it alone. ``--chatter`` reads only ``DIR/runs.csv``
 grid point, the chattering (``chatter_v``, ``chatter_w``: medians and maxima over every agent),
 the rate of runs whose every agent stays under the bound ``CHATTER_BOUND`` (docs/fidelity.md),
 arrivals and collision-free runs, and Fisher's test of the first point's rate against the last's.
+``--people`` reads a ``people-headon`` sweep's ``runs.csv`` and splits its members by how
+squarely the head-on person ``p1`` walks at the robot: the angle [deg] between the person's
+path and the robot's start-goal line (from each member's perturbed scenario), within
+``SQUARE_DEG`` or not, with the rate of runs in which ``p1`` touched the robot in each and
+Fisher's test between them.
 """
 
 from __future__ import annotations
@@ -17,12 +22,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import statistics
 from collections import defaultdict
 from pathlib import Path
 
 from experiments.fidelity import fisher, rate
 
+SQUARE_DEG = 2.5  # [deg] a person within this of the robot's line walks squarely at it
 CHATTER_BOUND = 0.4 / 0.15  # γ / v_max: one reversal per 0.375 m, full speed for 1/γ [1/m]
 
 FIELDS = (
@@ -126,13 +133,38 @@ def chatter(sweep: Path, bound: float = CHATTER_BOUND) -> str:
     return "\n".join(lines)
 
 
+def people(sweep: Path, square: float = SQUARE_DEG) -> str:
+    """The head-on person's contacts, split by the angle of its path to the robot's line."""
+    from world.scenario import load_scenario  # only this table needs the scenarios
+
+    groups: dict[bool, list[bool]] = {True: [], False: []}
+    for r in csv.DictReader((sweep / "runs.csv").open()):
+        s = load_scenario("people-headon", [f"seed={r['seed']}"])
+        (a,) = s.agents
+        (p1,) = [m for m in s.movers if m.id == "p1"]
+        (x0, y0), (x1, y1) = p1.path[0], p1.path[1]
+        walk = math.atan2(y0 - y1, x0 - x1)  # reversed: the direction the person comes from
+        line = math.atan2(a.goal[1] - a.start[1], a.goal[0] - a.start[0])
+        off = abs(math.degrees(math.remainder(walk - line, math.tau)))
+        groups[off <= square].append("p1" in r["a.collided_with"])
+    on, off_ = rate(groups[True]), rate(groups[False])
+    return (
+        f"{sweep.name}: p1 within {square} deg of the robot's line: touched in {on}; "
+        f"farther off: touched in {off_}; Fisher p = {fisher(on, off_):.2g}"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", type=Path)
     ap.add_argument("--from-csv", action="store_true", help="read DIR/members.csv instead of the runs")
     ap.add_argument("--chatter", action="store_true", help="the chattering table from DIR/runs.csv")
+    ap.add_argument("--people", action="store_true", help="people-headon: contacts by the person's angle")
     args = ap.parse_args()
     for d in args.dirs:
+        if args.people:
+            print(people(d))
+            continue
         if args.chatter:
             print(chatter(d))
             print()
