@@ -1,4 +1,5 @@
-"""An agent's configuration, built from the world's config reply (``messages.Config``).
+"""An agent's configuration, built from the world's config reply (``messages.Config``, whose
+``agent`` and ``map`` are a ``comms.schema.AgentSetup`` and ``KnownMap`` on the wire).
 
 The agent never reads the scenario file: everything it needs arrives over Zenoh, so it can run on
 another host. Planner and controller parameters are validated here by their own factories.
@@ -19,6 +20,8 @@ from agents.perception import PerceptionParams
 from agents.planning import KnownMap, Planner, make_planner
 from comms.camera import column_angles, depth_is_axial
 from comms.loss import LinkSpec
+from comms.schema import AgentSetup
+from comms.schema import KnownMap as KnownMapSpec
 
 _EKF_FIELDS = set(EkfParams.__dataclass_fields__)
 
@@ -56,11 +59,19 @@ def _every(rate: float, dt: float) -> int:
     return max(1, round(1.0 / (rate * dt))) if rate > 0 else 1 << 30
 
 
-def from_config(agent_cfg: Mapping[str, Any], known_map: Mapping[str, Any]) -> AgentConfig:
-    """Raises ValueError (planner, controller) or KeyError (malformed reply)."""
-    a = agent_cfg["agent"]
+def from_config(
+    setup: AgentSetup | Mapping[str, Any], known_map: KnownMapSpec | Mapping[str, Any]
+) -> AgentConfig:
+    """The agent's configuration from its setup and map, typed or as they travel (then checked:
+    ``messages.DecodeError``). Raises ValueError (planner, controller) or KeyError (a spec that
+    lacks a key)."""
+    if not isinstance(setup, AgentSetup):
+        setup = AgentSetup.from_wire(setup)
+    if not isinstance(known_map, KnownMapSpec):
+        known_map = KnownMapSpec.from_wire(known_map)
+    a = setup.agent
     sensor, noise = a["sensor"], a["noise"]
-    dt = float(agent_cfg["dt"])
+    dt = setup.dt
     recovery = a.get("ekf", {})  # the recovery rule (world.kidnap.EkfSpec); absent: the defaults
     ekf = EkfParams(
         **{k: v for k, v in noise.items() if k in _EKF_FIELDS},
@@ -68,16 +79,16 @@ def from_config(agent_cfg: Mapping[str, Any], known_map: Mapping[str, Any]) -> A
     )
     goal = (float(a["goal"][0]), float(a["goal"][1]))
     shared_hold = sensor["shared_hold"]
-    resume = agent_cfg.get("resume")  # present when the agent (re)joins a run already under way
-    start = resume["pose"] if resume else a["start"]
+    resume = setup.resume  # present when the agent (re)joins a run already under way
+    start = resume.pose if resume is not None else a["start"]
     return AgentConfig(
         id=a["id"],
-        seed=int(agent_cfg["seed"]),
+        seed=setup.seed,
         dt=dt,
-        duration=float(agent_cfg["duration"]),
-        peers=tuple(agent_cfg["peers"]),
+        duration=setup.duration,
+        peers=setup.peers,
         start=tuple(float(v) for v in start),  # type: ignore[arg-type]
-        resume_seq=int(resume["seq"]) if resume else -1,
+        resume_seq=resume.seq if resume is not None else -1,
         goal=goal,
         goal_heading=a.get("goal_heading"),
         radius=float(a["radius"]),
@@ -94,13 +105,13 @@ def from_config(agent_cfg: Mapping[str, Any], known_map: Mapping[str, Any]) -> A
         axial=depth_is_axial(sensor["fov_deg"]),
         localization=a["localization"],
         communicates=bool(a["communicates"]),
-        pose_every=_every(agent_cfg["rates"]["pose"], dt),
-        obstacle_every=_every(agent_cfg["rates"]["obstacle"], dt),
+        pose_every=_every(setup.rates["pose"], dt),
+        obstacle_every=_every(setup.rates["obstacle"], dt),
         receive={
             peer: {topic: LinkSpec(**_finite_range(spec)) for topic, spec in topics.items()}
-            for peer, topics in agent_cfg["receive"].items()
+            for peer, topics in setup.receive.items()
         },
-        known_map=fieldcache.known_map(known_map),  # built once per map and machine
+        known_map=fieldcache.known_map(known_map.to_wire()),  # built once per map and machine
         # a point a peer shared is held like one's own nearest camera point [choice], unless
         # the scenario says how long to keep it
         obstacle_ttl=max(float(sensor["hold_time"] if shared_hold is None else shared_hold), dt),

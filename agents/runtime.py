@@ -37,6 +37,7 @@ from agents.guard import Guard, Rejections
 from agents.receiver import PeerMessage, Receiver
 from comms import messages, session
 from comms.keys import TOPICS, Keys
+from comms.schema import AgentSetup, KnownMap
 
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
 SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
@@ -252,11 +253,19 @@ class AgentRuntime:
             for reply in z.get(self.keys.config(self.opts.id), timeout=1.0):
                 if reply.ok is None:
                     continue
-                cfg = messages.decode(reply.ok.payload.to_bytes(), messages.Config)
-                transport = cfg.agent.get("transport") or {}
-                if transport.get("mode") == "realtime":  # the world's UDP twin of what we reached
+                try:
+                    cfg = messages.decode(reply.ok.payload.to_bytes(), messages.Config)
+                    setup, known = AgentSetup.from_wire(cfg.agent), KnownMap.from_wire(cfg.map)
+                    config = from_config(setup, known)
+                except messages.DecodeError as e:
+                    why = f"the world's configuration reply is malformed: {e}"
+                    raise ConfigUnavailableError(why) from None
+                except (KeyError, TypeError, ValueError) as e:  # a spec the planner or controller refuses
+                    why = f"missing {e}" if isinstance(e, KeyError) else str(e)
+                    raise ConfigUnavailableError(f"the world's configuration is unusable: {why}") from None
+                if setup.realtime:  # the world's UDP twin of what we reached
                     self.net_endpoint = session.as_udp(self.opts.connect)
-                return from_config(cfg.agent, cfg.map)
+                return config
             time.sleep(0.1)
         if self._world_gone.is_set():  # it gave up waiting for the run's agents, or it stopped
             raise ConfigUnavailableError(

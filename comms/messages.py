@@ -10,7 +10,9 @@ lists.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import sys
 import types
 import typing
 from collections.abc import Callable
@@ -246,6 +248,8 @@ def _checker(t: Any) -> Check:
         return _check_int
     if t in (str, bool, bytes):
         return _simple(t)
+    if dataclasses.is_dataclass(t):
+        return _struct(t)  # type: ignore[arg-type]
     origin, args = typing.get_origin(t), typing.get_args(t)
     if origin in (Union, types.UnionType):
         (inner,) = [a for a in args if a is not type(None)]
@@ -293,12 +297,33 @@ class _Schema:
 
 
 def _schema(cls: type) -> _Schema:
-    hints = typing.get_type_hints(cls, globalns={**globals(), "Json": Any})
+    hints = typing.get_type_hints(cls, globalns={**vars(sys.modules[cls.__module__]), "Json": Any})
     fs = [f for f in dataclasses.fields(cls)]
     required = frozenset(
         f.name for f in fs if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     )
     return _Schema(cls, tuple(f.name for f in fs), tuple(_checker(hints[f.name]) for f in fs), required)
+
+
+@functools.cache
+def _struct(cls: type) -> Check:
+    """The check of a nested dataclass (``comms.schema``): a map with exactly its fields."""
+    schema = _schema(cls)
+    fields = set(schema.fields)
+
+    def check(v: Any, f: str) -> Any:
+        if type(v) is not dict:
+            _fail(f, "map", v)
+        extra = v.keys() - fields
+        if extra:
+            raise DecodeError("extra-field", f"{f}: unexpected {sorted(map(str, extra))[:3]}")
+        missing = schema.required - v.keys()
+        if missing:
+            raise DecodeError("missing-field", f"{f}: missing {sorted(missing)[:3]}")
+        checks = zip(schema.fields, schema.checks, strict=True)
+        return cls(**{n: chk(v[n], f"{f}.{n}") for n, chk in checks if n in v})
+
+    return check
 
 
 _SCHEMAS: dict[str, _Schema] = {
@@ -312,6 +337,19 @@ def encode(msg: Message) -> bytes:
     for name in _SCHEMAS[msg.KIND].fields:
         body[name] = getattr(msg, name)
     return msgpack.packb(body, use_bin_type=True)
+
+
+T = TypeVar("T")
+
+
+def convert(data: Any, cls: type[T]) -> T:
+    """Strictly convert plain data (as it travels: maps, arrays, numbers) into the dataclass
+    ``cls``, by the same checks as :func:`decode`; raises :class:`DecodeError` naming the field."""
+    try:
+        body = msgpack.unpackb(msgpack.packb(data, use_bin_type=True), raw=False, strict_map_key=True)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise DecodeError("malformed", f"{cls.__name__}: not plain data ({exc})") from None
+    return _struct(cls)(body, cls.__name__)  # type: ignore[no-any-return]
 
 
 def decode(payload: bytes, expect: type[M] | None = None) -> M:

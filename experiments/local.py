@@ -17,6 +17,7 @@ from agents import pipeline
 from agents.config import AgentConfig, from_config
 from agents.receiver import Receiver
 from comms import messages
+from comms.schema import AgentSetup, KnownMap
 from world.lockstep import Intake, run_result
 from world.scenario import Scenario, agent_config
 from world.sim import Sim
@@ -37,8 +38,9 @@ def run_local(
 ) -> LocalRun:
     sim = Sim(scenario)
     ids = [a.id for a in scenario.agents]
+    known = KnownMap.from_wire(sim.geometry.known())  # what the world's config reply carries
     configs: dict[str, AgentConfig] = {
-        a: from_config(agent_config(scenario, a), sim.geometry.known()) for a in ids
+        a: from_config(AgentSetup.from_wire(agent_config(scenario, a)), known) for a in ids
     }
     states = {a: pipeline.initial_state(configs[a]) for a in ids}
     receivers = {a: Receiver(configs[a]) for a in ids}
@@ -67,5 +69,5 @@ def run_local(
             on_tick(sim, outs)
         if all(c.done for c in intake.last.values()):
             break
-    run.result = run_result(sim)
+    run.result = run_result(sim).to_dict()
     return run

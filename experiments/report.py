@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from comms.schema import RunResult
 from experiments import launcher
 from world.scenario import Scenario
 
@@ -47,16 +48,17 @@ def _fmt(v: object) -> str:
 
 
 def print_result(result: dict[str, Any], elapsed: float, out: Path) -> None:
+    r = RunResult.from_dict(result)
     out_console = Console(width=None if sys.stdout.isatty() else 160)
     table = Table(
-        title=f"{result['scenario']} seed {result['seed']}: {result['ticks']} ticks, "
-        f"{result['sim_time']:.1f} s sim in {result['wall_time']:.2f} s wall"
+        title=f"{r.scenario} seed {r.seed}: {r.ticks} ticks, "
+        f"{r.sim_time:.1f} s sim in {r.wall_time or 0.0:.2f} s wall"
     )
     table.add_column("agent")
     for _, head in launcher.COLUMNS:
         table.add_column(head, justify="right")
     table.add_column("net sent/recv/drop", justify="right")
-    for aid, m in result["agents"].items():
+    for aid, m in r.agents.items():
         net = m["net"]
         table.add_row(
             aid,
@@ -65,7 +67,7 @@ def print_result(result: dict[str, Any], elapsed: float, out: Path) -> None:
         )
     out_console.print(table)
     out_console.print(
-        f"collisions {result['collisions']}, late commands {result['late_commands']}, "
-        f"completed {_fmt(result['completed'])}; trajectory sha256 {result['trajectory_sha256'][:16]}…; "
+        f"collisions {r.collisions}, late commands {r.late_commands}, "
+        f"completed {_fmt(r.completed)}; trajectory sha256 {r.trajectory_sha256[:16]}…; "
         f"results in {out / 'result.json'}"
     )

@@ -361,3 +361,33 @@ def test_viewer_bridge_dying_before_the_first_tick_ends_the_run_with_its_reason(
     assert not (tmp_path / "rec.rrd").exists()
     result = tmp_path / "run" / "result.json"
     assert not result.exists() or json.loads(result.read_text())["ticks"] == 0  # the run never started
+
+
+def test_malformed_config_reply_is_one_line_and_exit_1(tmp_path: Path) -> None:
+    """A world whose config reply decodes as a ``Config`` but whose content breaks the contract
+    (``AgentSetup``: peers not an array; then a setup without the agent's spec): the agent says
+    so in one line on stderr and exits 1, no traceback."""
+    from comms import session
+    from world.scenario import agent_config, load_scenario
+
+    good = agent_config(load_scenario("t3"), "a")
+    for bad, why in (({**good, "peers": 3}, "AgentSetup.peers"), ({**good, "agent": {}}, "missing")):
+        endpoint = session.endpoint(session.LOOPBACK, session.free_port())
+        key = Keys("rbadcfg").config("a")
+        z = session.open_world_session(endpoint)
+        try:
+            reply = messages.encode(messages.Config(agent=bad, map={"bounds": [0.0, 0.0, 1.0, 1.0]}))
+            z.declare_queryable(key, lambda q, r=reply, k=key: q.reply(k, r))
+            token = z.liveliness().declare_token(Keys("rbadcfg").alive("world", "main"))
+            p = subprocess.run(
+                cli("agent", "--run", "rbadcfg", "--id", "a", "--connect", endpoint),
+                cwd=ROOT, capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL,
+            )  # fmt: skip
+            token.undeclare()
+        finally:
+            z.close()
+        lines = p.stderr.strip().splitlines()
+        assert p.returncode == 1, p.stderr
+        assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
+        assert lines[0].startswith("rasteirinho agent a: the world's configuration"), lines[0]
+        assert why in lines[0], lines[0]

@@ -174,3 +174,90 @@ def test_keys_are_under_the_run_prefix() -> None:
     for bad in ("", "A", "a/b", "a*", "-x"):
         with pytest.raises(ValueError):
             check_name("agent", bad)
+
+
+# --------------------------------------------------------------------------- typed contracts
+
+
+def _setups() -> list[tuple[str, dict]]:
+    from world.scenario import agent_config, load_scenario
+
+    out = []
+    for name in ("t3", "t8", "kidnap"):
+        s = load_scenario(name)
+        out += [(f"{name}/{a.id}", agent_config(s, a.id)) for a in s.agents]
+    return out
+
+
+@pytest.mark.parametrize(("name", "cfg"), _setups(), ids=[n for n, _ in _setups()])
+def test_agent_setup_round_trips_as_it_travels(name: str, cfg: dict) -> None:
+    from comms.schema import AgentSetup, Resume, Transport
+
+    setup = AgentSetup.from_wire(cfg)
+    assert setup.peers == tuple(cfg["peers"]) and setup.resume is None and not setup.realtime
+    wire = m.decode(m.encode(m.Config(agent=setup.to_wire(), map={}))).agent
+    assert AgentSetup.from_wire(wire) == setup
+    assert msgpack.packb(setup.to_wire()) == msgpack.packb(cfg)  # the same bytes as the dict it replaces
+    rejoin = AgentSetup(
+        **{**vars_of(setup), "resume": Resume(7, (1.0, 2.0, 0.5), 12), "transport": Transport("realtime")}
+    )
+    again = AgentSetup.from_wire(m.decode(m.encode(m.Config(agent=rejoin.to_wire(), map={}))).agent)
+    assert again == rejoin and again.realtime and again.resume == Resume(7, (1.0, 2.0, 0.5), 12)
+
+
+def vars_of(obj: object) -> dict:
+    import dataclasses
+
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("change", "reason", "where"),
+    [
+        ({"peers": 3}, "bad-type", "AgentSetup.peers"),
+        ({"dt": float("nan")}, "non-finite", "dt"),
+        ({"seed": "1"}, "bad-type", "AgentSetup.seed"),
+        ({"rates": {"pose": "fast"}}, "bad-type", "AgentSetup.rates"),
+        ({"extra": 1}, "extra-field", "AgentSetup"),
+        ({"resume": {"tick": 1, "pose": [0.0, 0.0, 0.0]}}, "missing-field", "AgentSetup.resume"),
+        ({"resume": {"tick": 1, "pose": [0.0], "seq": 0, "x": 1}}, "extra-field", "AgentSetup.resume"),
+        ({"transport": "realtime"}, "bad-type", "AgentSetup.transport"),
+    ],
+)
+def test_agent_setup_is_checked_strictly_and_names_the_field(change: dict, reason: str, where: str) -> None:
+    from comms.schema import AgentSetup
+
+    cfg = {**_setups()[0][1], **change}
+    with pytest.raises(m.DecodeError) as e:
+        AgentSetup.from_wire(cfg)
+    assert e.value.reason == reason and where in str(e.value)
+    with pytest.raises(m.DecodeError):
+        AgentSetup.from_wire({k: v for k, v in _setups()[0][1].items() if k != "receive"})
+
+
+def test_known_map_is_what_the_geometry_gives() -> None:
+    from comms.schema import KnownMap
+    from world import maps
+    from world.scenario import load_scenario
+
+    for name in ("t3", "t8", "s5-opposite"):
+        known = maps.build(load_scenario(name)).known()
+        km = KnownMap.from_wire(known)
+        assert km.to_wire() == known and KnownMap.from_wire(km.to_wire()) == km
+    with pytest.raises(m.DecodeError, match=r"KnownMap\.circles"):
+        KnownMap.from_wire({**known, "circles": [[0.0, "x"]]})
+
+
+def test_run_result_keys_are_the_local_and_the_process_ones() -> None:
+    from comms.schema import RunResult
+    from experiments.local import run_local
+    from world.scenario import load_scenario
+
+    local = run_local(load_scenario("t3", ["duration=1"])).result
+    assert tuple(local) == RunResult.CORE
+    r = RunResult(**{k: local[k] for k in RunResult.CORE}, run="r1", completed=True, events=({"tick": 1},))
+    full = r.to_dict()
+    assert set(full) == set(RunResult.__dataclass_fields__) and full["events"] == [{"tick": 1}]
+    assert RunResult.from_dict(full) == r and RunResult.from_dict(local).to_dict() == local
+    with pytest.raises(m.DecodeError, match="extra-field"):
+        RunResult.from_dict({**local, "ticks_per_second": 1.0})

@@ -9,9 +9,8 @@ the same books by construction.
 
 from __future__ import annotations
 
-from typing import Any
-
 from comms import messages
+from comms.schema import RunResult
 from world.guard import CommandGuard
 from world.sim import CommandIn, Sim
 
@@ -76,15 +75,16 @@ class Intake:
         return reason
 
 
-def run_result(sim: Sim) -> dict[str, Any]:
-    """The keys every run's result has, the in-process runner's and the world process's."""
+def run_result(sim: Sim) -> RunResult:
+    """What every run's result has, the in-process runner's and the world process's (which
+    fills in the rest of its own)."""
     m = sim.metrics
-    return {
-        "scenario": sim.scenario.name,
-        "seed": sim.scenario.seed,
-        "sim_time": sim.t,
-        "ticks": sim.tick,
-        "collisions": m.collisions,
-        "trajectory_sha256": m.trajectory_sha256,
-        "agents": m.agents(),
-    }
+    return RunResult(
+        scenario=sim.scenario.name,
+        seed=sim.scenario.seed,
+        sim_time=sim.t,
+        ticks=sim.tick,
+        collisions=m.collisions,
+        trajectory_sha256=m.trajectory_sha256,
+        agents=m.agents(),
+    )

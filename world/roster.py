@@ -1,5 +1,5 @@
 """Who is in the run and in what state, free of I/O and threads: the world's crash, stall and
-rejoin state machine (docs/design.md, "Faults").
+rejoin state machine (the faults listed at the top of ``world.runtime``).
 
 Each agent is in one :class:`Phase`. Its liveliness token is only recorded when it comes and goes
 (:meth:`Roster.token`, from Zenoh's thread, under the caller's lock); the world loop then applies

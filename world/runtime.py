@@ -12,6 +12,9 @@ and it is not waited for again until it answers in time; a crashed agent that co
 its config with a ``resume`` entry (tick, true pose, last sequence) and rejoins. Every such event
 is listed in ``result.json`` ``events`` with the tick and the wall-clock time it was observed.
 Commands that decode but are implausible (``world.guard``) are refused and counted by reason.
+This module does only the I/O: who is in which state is ``world.roster``, the command intake and
+the result's common part are ``world.lockstep`` (shared with the in-process runner), and the
+config reply is a ``comms.schema.AgentSetup`` and ``KnownMap``.
 
 Realtime mode (``mode = "realtime"``, docs/design.md "Time"): nobody waits for anybody. The world
 ticks on the wall clock (``dt / speed`` per tick), publishes the Senses, takes the newest command
@@ -24,6 +27,7 @@ not reproducible in this mode: what arrives in time depends on the machine.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import queue
 import signal
@@ -40,6 +44,7 @@ import zenoh
 from comms import messages, session
 from comms.keys import Keys
 from comms.osutil import write_atomic
+from comms.schema import AgentSetup, KnownMap, Resume, Transport
 from world.guard import CommandGuard, limits
 from world.join import PREFIX, JoinTimeoutError, join_timeout, wait_for, wait_gone
 from world.lockstep import STOP, Intake, run_result
@@ -57,6 +62,7 @@ class WorldRuntime:
         self.keys = Keys(opts.run)
         self.sim = Sim(scenario)
         self.ids = [a.id for a in scenario.agents]
+        self.known = KnownMap.from_wire(self.sim.geometry.known())  # every agent's map
         self._cmds: queue.Queue[tuple[str, messages.Command]] = queue.Queue(MAX_QUEUED)
         hold_ticks = round(opts.hold_limit / self.sim.dt)  # a late agent's command is held this long
         # who is live, stalled, crashed...: tokens from Zenoh threads, transitions in the loop
@@ -126,13 +132,13 @@ class WorldRuntime:
         aid = Keys.last_chunk(str(query.key_expr))
         if aid not in self.ids:
             return
-        cfg = agent_config(self.scenario, aid)
+        setup = AgentSetup.from_wire(agent_config(self.scenario, aid))
         if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
             tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
-            cfg["resume"] = {"tick": tick, "pose": list(poses[aid]), "seq": self.intake.seqs[aid]}
-        if self.opts.realtime:
-            cfg["transport"] = {"mode": "realtime"}  # peer traffic over UDP, where the agent reached us
-        reply = messages.Config(agent=cfg, map=self.sim.geometry.known())
+            setup = dataclasses.replace(setup, resume=Resume(tick, poses[aid], self.intake.seqs[aid]))
+        if self.opts.realtime:  # peer traffic over UDP, where the agent reached us
+            setup = dataclasses.replace(setup, transport=Transport("realtime"))
+        reply = messages.Config(agent=setup.to_wire(), map=self.known.to_wire())
         query.reply(self.keys.config(aid), messages.encode(reply))
 
     def _on_scene(self, query: zenoh.Query) -> None:
@@ -344,22 +350,22 @@ class WorldRuntime:
             return dict(sorted(self.rejected.items()))
 
     def result(self, completed: bool, wall_time: float) -> dict[str, Any]:
-        return {
-            **run_result(self.sim),
-            "run": self.opts.run,
-            "completed": completed,
-            "wall_time": wall_time,
-            "ticks_per_s": self.sim.tick / wall_time if wall_time > 0 else None,
-            "mode": self.opts.mode,
-            "late_commands": self.intake.late_commands,
-            "overruns": self.overruns,
-            "timing": {k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
-            "tick_ms": self._tick_percentiles(),
-            "rejected": self._rejected(),
-            "commands": dict(self.intake.commands),
-            "events": list(self.events),
-            "config": scenario_to_dict(self.scenario),
-        }
+        return dataclasses.replace(
+            run_result(self.sim),
+            run=self.opts.run,
+            completed=completed,
+            wall_time=wall_time,
+            ticks_per_s=self.sim.tick / wall_time if wall_time > 0 else None,
+            mode=self.opts.mode,
+            late_commands=self.intake.late_commands,
+            overruns=self.overruns,
+            timing={k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
+            tick_ms=self._tick_percentiles(),
+            rejected=self._rejected(),
+            commands=dict(self.intake.commands),
+            events=tuple(self.events),
+            config=scenario_to_dict(self.scenario),
+        ).to_dict()
 
 
 def serve(scenario: Scenario, opts: WorldOptions, on_tick: Callable[[int, float], None] | None = None) -> int:
