@@ -46,6 +46,7 @@ netns-tools:
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy  # typecheck: the packages [tool.mypy] lists
 
 bench: $(STAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
