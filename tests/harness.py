@@ -25,14 +25,11 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def popen(args: Sequence[str], log: Path | None = None, **kw: Any) -> subprocess.Popen[bytes]:
-    out = open(log, "wb") if log is not None else subprocess.DEVNULL  # noqa: SIM115 - the child keeps it
-    try:
+    sink = open(log, "wb") if log is not None else contextlib.nullcontext(subprocess.DEVNULL)  # noqa: SIM115
+    with sink as out:  # closed here once the child has its own copy
         return subprocess.Popen(
             list(args), cwd=ROOT, stdin=subprocess.DEVNULL, stdout=kw.pop("stdout", out), stderr=out, **kw
         )
-    finally:
-        if log is not None:
-            out.close()
 
 
 class ManualRun:

@@ -44,7 +44,7 @@ CONFIGS = {"a": _config("a", [9.0, 1.0], ["b"]), "b": _config("b", [1.0, 1.0], [
 
 
 def _truth(k: int, collide: bool = False) -> messages.Truth:
-    poses = {"a": (1.0 + 0.1 * k, 1.0, 0.0), "b": (9.0 - 0.1 * k, 1.2, math.pi)}
+    poses: dict[str, tuple[float, ...]] = {"a": (1.0 + 0.1 * k, 1.0, 0.0), "b": (9.0 - 0.1 * k, 1.2, math.pi)}
     return messages.Truth(k, 0.1 * k, poses, {}, (("a", "b"),) if collide else ())
 
 
@@ -381,7 +381,7 @@ def test_view_serves_a_saved_recording(t3_runs: dict[str, CliRun], t3_base: Path
         [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     try:
-        assert p.stdout is not None
+        assert p.stdout is not None and p.stderr is not None
         line = p.stdout.readline()
         assert line.startswith("viewer-url http://127.0.0.1:"), (line, p.stderr.read() if p.poll() else "")
         page = urllib.request.urlopen(line.split()[1], timeout=10).read().decode()

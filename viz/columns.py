@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
+import numpy.typing as npt
 import rerun as rr
 
 
-def index(ticks: Sequence[int], times: Sequence[float]) -> list[rr.TimeColumn]:
+def index(ticks: npt.ArrayLike, times: npt.ArrayLike) -> list[rr.TimeColumn]:
     """The two timelines of every temporal row: ``tick`` and ``sim_time`` [s]."""
     return [
         rr.TimeColumn("tick", sequence=np.asarray(ticks, dtype=np.int64)),
@@ -24,7 +25,7 @@ def index(ticks: Sequence[int], times: Sequence[float]) -> list[rr.TimeColumn]:
 
 
 def scalars(
-    rec: rr.RecordingStream, path: str, ticks: Sequence[int], times: Sequence[float], values: Sequence[float]
+    rec: rr.RecordingStream, path: str, ticks: npt.ArrayLike, times: npt.ArrayLike, values: npt.ArrayLike
 ) -> None:
     rec.send_columns(
         path, index(ticks, times), rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64))
@@ -41,7 +42,7 @@ def num(v: Any) -> float:
     return float(v) if isinstance(v, int | float) and not isinstance(v, bool) else math.nan
 
 
-def is_int(v: Any) -> bool:
+def is_int(v: Any) -> TypeGuard[int]:
     return isinstance(v, int) and not isinstance(v, bool)
 
 

@@ -71,7 +71,7 @@ def _schema(tp: Any) -> tuple[str, Any]:
         return "free", None
     if origin is tuple:
         return "array", (args[0] if len(args) == 2 and args[1] is Ellipsis else list(args))
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         hints = typing.get_type_hints(tp)
         keys = {toml_key(tp, f.name): hints[f.name] for f in dataclasses.fields(tp)}
         if tp in (TopicSpec, LinkOverride):

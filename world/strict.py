@@ -26,7 +26,8 @@ from comms.loss import MODELS as LINK_MODELS
 from world.spec import AgentDefaults, AgentSpec, LinkOverride, Scenario, TopicSpec
 from world.spec_base import FieldError, FrozenMap, ScenarioError, key_path, suggest
 
-_TOML_KEYS = {(LinkOverride, "from_"): "from"}  # dataclass field -> TOML key where they differ
+# dataclass field -> TOML key where they differ
+_TOML_KEYS: Mapping[tuple[type, str], str] = {(LinkOverride, "from_"): "from"}
 
 
 def toml_key(cls: type, name: str) -> str:
@@ -153,7 +154,7 @@ def _convert(tp: Any, value: Any, path: str, file: str, default: Any = _NO_DEFAU
         return FrozenMap(
             {_key(k, path, file): _primitive(v, key_path(path, k), file) for k, v in value.items()}
         )
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if isinstance(value, tp):
             return value
         if not isinstance(value, Mapping):
