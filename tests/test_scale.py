@@ -236,6 +236,7 @@ def test_compact_ledger_is_in_ledger_fields_order() -> None:
     assert loss.compact(ledger) == want and list(loss.compact(ledger)) == sorted(want)
 
 
+@pytest.mark.process  # launcher.Launch starts them: a name the collection's scan does not know
 def test_100_agents_as_100_processes_run_50_ticks_and_leave_nothing(tmp_path: Path) -> None:
     """The launcher of ``rasteirinho run`` with the 100-robot swarm (a world and 100 agent
     processes) for 5 s of simulated time: it starts, every agent drives each of the 50 ticks, it
