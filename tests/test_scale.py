@@ -66,6 +66,7 @@ class _WithoutAgentB(launcher.Launch):
         return None if name == "agent-b" else super()._spawn(name, args, stdout)
 
 
+@pytest.mark.process  # through launcher.Launch
 def test_launcher_reports_the_missing_agent_in_one_line(tmp_path: Path) -> None:
     req = launcher.RunRequest(source="t3", out=tmp_path, join_timeout=4.0)
     launch = _WithoutAgentB(req, load_scenario("t3"))
@@ -202,6 +203,7 @@ class _AgentBCrashes(launcher.Launch):
         return super()._spawn(name, args, stdout)
 
 
+@pytest.mark.process  # through launcher.Launch
 def test_launcher_stops_at_once_when_an_agent_dies_before_joining(tmp_path: Path) -> None:
     """No wait for the join timeout (set long here): one line naming the agent and its last words."""
     req = launcher.RunRequest(source="t3", out=tmp_path, join_timeout=600.0)
