@@ -12,8 +12,8 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from scenario_cases import BAD, BASE, _edit, _write
 from support import cli
-from test_scenario import BAD, BASE, _edit, _write
 
 from experiments.cli import main
 
