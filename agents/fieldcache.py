@@ -66,7 +66,7 @@ def _path(known: Mapping[str, Any], cell: float) -> Path | None:
 
 
 def _save(km: Any, path: Path) -> None:
-    arrays: dict[str, np.ndarray] = {name: getattr(km, name) for name in _ARRAYS}
+    arrays: dict[str, Any] = {name: getattr(km, name) for name in _ARRAYS}
     arrays["meta"] = np.array([*km.origin, km.cell, *km.bounds], dtype=np.float64)
     for c in km.components:
         arrays[f"c{c.index}_xy"] = c.xy

@@ -40,6 +40,13 @@ from comms.keys import TOPICS, Keys
 from comms.schema import AgentSetup, KnownMap
 
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
+
+
+def _decode_peer(payload: bytes, topic: str) -> PeerMessage:
+    """A peer message of ``topic``'s kind, strictly decoded (``messages.DecodeError`` otherwise)."""
+    if topic == "pose":
+        return messages.decode(payload, messages.Pose)
+    return messages.decode(payload, messages.Obstacle)
 SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
 MAX_PENDING = 1024  # buffered messages per peer (a flood before the first Sense)
 
@@ -114,7 +121,7 @@ class Inbox:
             self.rejections.add("unknown-sender")
             return
         try:
-            msg = messages.decode(sample.payload.to_bytes(), _KINDS[topic])
+            msg = _decode_peer(sample.payload.to_bytes(), topic)
         except messages.DecodeError as e:
             self.rejections.add(e.reason)
             return

@@ -397,13 +397,13 @@ def run(
         launch.kill_all()
         launch.cleanup()
         if in_main:
-            for sig, h in previous.items():
-                signal.signal(sig, h)
+            for signum, h in previous.items():
+                signal.signal(signum, h)
 
 
 def summarize(result: dict[str, Any]) -> list[tuple[str, Sequence[object]]]:
     """Rows of the metrics table: (agent id, values in ``COLUMNS`` order)."""
-    rows = []
+    rows: list[tuple[str, Sequence[object]]] = []
     for aid, m in result["agents"].items():
         rows.append((aid, [m[c] for c, _ in COLUMNS]))
     return rows

@@ -252,8 +252,8 @@ class WorldRuntime:
         truth = messages.Truth(
             tick=sim.tick,
             t=sim.t,
-            poses=sim.poses,
-            movers=sim.physics.mover_positions(),
+            poses=dict[str, tuple[float, ...]](sim.poses),
+            movers=dict[str, tuple[float, ...]](sim.physics.mover_positions()),
             collisions=tuple(collisions),
         )
         truth_pub.put(messages.encode(truth))
