@@ -14,7 +14,6 @@ Measures and the stall are defined in ``experiments.fidelity``.
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 import pytest
@@ -46,9 +45,15 @@ OFF = ("agent_defaults.communicates=false",)
 PL = "agent_defaults.planner"
 
 
-@functools.cache
+_FAMILIES: dict[tuple[str, tuple[str, ...], float | None], list[RunOutcome]] = {}
+
+
 def fam(name: str, overrides: tuple[str, ...] = (), duration: float | None = None) -> list[RunOutcome]:
-    return family(name, range(1, N + 1), overrides, duration, jobs=JOBS)
+    """The reduced family, measured once per module (tests share controls)."""
+    key = (name, overrides, duration)
+    if key not in _FAMILIES:
+        _FAMILIES[key] = family(name, range(1, N + 1), overrides, duration, jobs=JOBS)
+    return _FAMILIES[key]
 
 
 def holds(r: Rate) -> bool:
@@ -66,15 +71,17 @@ def differs(a: Rate, b: Rate) -> bool:
 def real_member(
     tmp_path: Path, name: str, overrides: tuple[str, ...], duration: float, seed: int = 1
 ) -> None:
-    """Member ``seed`` over real processes has the in-process member's trajectory hash."""
+    """Member ``seed`` over real processes has the in-process member's trajectory hash (the
+    member as the test's family measured it, so it is not run twice)."""
     args = ["run", name, "--quiet", "--seed", str(seed), "--duration", str(duration)]
     for o in overrides:
         args += ["--set", o]
     r = rasteirinho(*args, out=tmp_path / name)
     assert r.status == 0, r.stderr
     assert r.result is not None
-    local = measure(load_member(name, seed, overrides, duration))
-    assert r.result["trajectory_sha256"] == local.sha
+    local = fam(name, overrides, duration)[seed - 1] if 1 <= seed <= N else None
+    sha = local.sha if local is not None else measure(load_member(name, seed, overrides, duration)).sha
+    assert r.result["trajectory_sha256"] == sha
 
 
 def show(label: str, **rates: Rate) -> None:
@@ -130,6 +137,52 @@ def test_t4_only_b_reacts_without_communication_and_the_paths_do_not_cross(tmp_p
     real_member(tmp_path, "t4", OFF, 40.0)
 
 
+SWERVE = 15.0  # [s] from the first reaction to 0.25 m off the line: a prompt deviation
+
+
+def test_s5_aligned_opposite_agents_deviate_later_not_more_abruptly() -> None:
+    """The conclusion: "when agents are aligned and moving in opposite directions, they have a
+    more abrupt behavior when they deviate". Measured as how soon the pair leaves its line after
+    first feeling the other (0.25 m off within 15 s): misaligned (s5-opposite, Fig. 14, the
+    control) in most members, aligned (s5-aligned, the same line) in none: pushed straight back,
+    the aligned pair backs off before it breaks sideways. Not reproduced (docs/fidelity.md)."""
+    misaligned, aligned = fam("s5-opposite", (), 40.0), fam("s5-aligned", (), 40.0)
+
+    def prompt(r: RunOutcome) -> bool:
+        return any(o.swerve_time is not None and o.swerve_time <= SWERVE for o in r.agents.values())
+
+    rates = [run_rate(x, prompt) for x in (misaligned, aligned)]
+    show("s5 swerve within 15 s", misaligned=rates[0], aligned=rates[1])
+    assert holds(rates[0]) and never(rates[1]) and differs(*rates)
+    assert run_rate(aligned, lambda r: r.collisions == 0).p >= HOLDS
+
+
+# --- T3, T4, S5: chattering ---------------------------------------------------------------------
+
+TAU = "agent_defaults.controller.force_tau=2.5"  # the force filter at the controller's 1/γ [s]
+SMOOTH = 0.4 / 0.15  # γ / v_max: one reversal per 0.375 m, what full speed covers in 1/γ [1/m]
+
+
+def smooth(r: RunOutcome) -> bool:
+    return all(max(o.chatter_v, o.chatter_w) <= SMOOTH for o in r.agents.values())
+
+
+@pytest.mark.parametrize(
+    ("name", "duration"), [("t3", 50.0), ("t4", 40.0), ("s5-opposite", 40.0), ("s5-perpendicular", 40.0)]
+)
+def test_the_force_filter_keeps_the_meeting_smooth(name: str, duration: float) -> None:
+    """The dissertation's figures show smooth deviations: no command reverses faster than the
+    Aicardi controller can follow (its time constant 1/γ = 2.5 s, 0.375 m at v_max), i.e. at most
+    γ / v_max = 2.67 speed-change or turn-rate reversals per metre. The sources' α = 0 field
+    (the control, the default) chatters on the danger zone's edge far above that; filtered at
+    τ = 1/γ (``controller.force_tau``, our option) every agent stays under it, collision-free."""
+    plain, filtered = fam(name, (), duration), fam(name, (TAU,), duration)
+    under = [run_rate(x, smooth) for x in (plain, filtered)]
+    safe = run_rate(filtered, lambda r: r.collisions == 0)
+    show(f"{name} chatter", smooth_plain=under[0], smooth_filtered=under[1], safe=safe)
+    assert holds(under[1]) and holds(safe) and never(under[0]) and differs(*under)
+
+
 # --- T5, T6: the held point ---------------------------------------------------------------------
 
 OSCILLATING = 8.0  # heading-rate sign changes per metre above which a run oscillates [1/m]
@@ -168,10 +221,30 @@ def test_t5_without_hold_passes_tangent_to_the_obstacle() -> None:
     assert holds(tangent[0]) and differs(tangent[0], tangent[1])
 
 
+ALL_POINTS = f'{PL}.camera="all-points"'
+
+
+def test_t5_every_camera_point_repelling_oscillates_too_until_held() -> None:
+    """The dissertation's first Kinect approach (its eqs. 11-12: the mean repulsion of every
+    camera point, ``camera = "all-points"``): "the obstacle is always entering and leaving the
+    field of view, which causes an oscillating movement"; holding the repulsion for a time
+    "solves the problem in case of open field". On T5's family: more than 8 sign changes per
+    metre in most members without the hold, in none with it held 1 s (the control)."""
+    no_hold = fam("t5", (ALL_POINTS,), 60.0)
+    hold = fam("t5", (ALL_POINTS, "agent_defaults.sensor.hold_time=1.0"), 60.0)
+    osc = [agent_rate(x, "a", lambda o: o.oscillation > OSCILLATING) for x in (no_hold, hold)]
+    safe = [agent_rate(x, "a", lambda o: o.collisions == 0 and o.arrived) for x in (no_hold, hold)]
+    show("t5 all points", oscillating_without_hold=osc[0], oscillating_with_hold=osc[1])
+    assert holds(osc[0]) and never(osc[1]) and differs(*osc) and all(holds(x) for x in safe)
+
+
 # --- T1, T2: what the repulsion sees --------------------------------------------------------------
 
 CONE = f"{PL}.map_fov_deg=57.0"
 ALL_ROUND = f"{PL}.map_fov_deg=360.0"
+
+
+T2_DURATION = 130.0  # [s] the cell is passed (or not) by then; every measure here is a minimum so far
 
 
 def test_t2_passes_tangent_to_the_cell_only_when_the_map_is_felt_through_the_camera(tmp_path: Path) -> None:
@@ -179,19 +252,20 @@ def test_t2_passes_tangent_to_the_cell_only_when_the_map_is_felt_through_the_cam
     T scenarios run) the robot passes the work cell within 0.3 m; with the whole known map felt in
     every direction (the control) it keeps about 2.3 m. Neither reaches the goal, 1.1 m below the
     top wall: inside the wall's 2.7 m danger zone K_rep 2 > K_att 1 (measured, docs/fidelity.md)."""
-    cone, round_ = fam("t2", (), 200.0), fam("t2", (ALL_ROUND,), 200.0)
+    cone, round_ = fam("t2", (), T2_DURATION), fam("t2", (ALL_ROUND,), T2_DURATION)
     tangent = [agent_rate(x, "a", lambda o: o.clearance_to["cell"] < 0.3) for x in (cone, round_)]
     safe = agent_rate(cone, "a", lambda o: o.collisions == 0)
     show("t2", tangent_cone=tangent[0], tangent_360=tangent[1], safe=safe)
     assert holds(tangent[0]) and never(tangent[1]) and differs(*tangent) and holds(safe)
-    real_member(tmp_path, "t2", (), 200.0)
+    real_member(tmp_path, "t2", (), T2_DURATION)
 
 
 def test_t1_deflects_around_the_cell_only_with_the_whole_map() -> None:
     """Fig. 16: the robot "deflects its trajectory when it feels the forces of repulsion". With
     the whole map felt (control) it bends more than 0.25 m off its straight line; through the
-    camera cone it sees the cell only edge-on and goes nearly straight (measured). Both arrive."""
-    cone, round_ = fam("t1", (), 150.0), fam("t1", (ALL_ROUND,), 150.0)
+    camera cone it sees the cell only edge-on and goes nearly straight (measured). Both arrive
+    (within 110 s: the 30-member families arrive by 96 s)."""
+    cone, round_ = fam("t1", (), 110.0), fam("t1", (ALL_ROUND,), 110.0)
     dev = [agent_rate(x, "a", lambda o: o.deviated) for x in (cone, round_)]
     arrived = [agent_rate(x, "a", lambda o: o.arrived) for x in (cone, round_)]
     show("t1", deviated_cone=dev[0], deviated_360=dev[1], arrived_cone=arrived[0], arrived_360=arrived[1])
@@ -203,19 +277,25 @@ def test_t1_deflects_around_the_cell_only_with_the_whole_map() -> None:
 
 
 def test_t7_the_robot_sees_the_people_and_avoids_them(tmp_path: Path) -> None:
-    """Fig. 31: the robot feels each person and changes course; a blind camera is the control."""
-    seeing, blind = fam("t7", (), 120.0), fam("t7", tuple(f"agent_defaults.{o}" for o in BLIND), 120.0)
+    """Fig. 31: the robot feels each person and changes course; a blind camera is the control.
+    90 s: both people have crossed and the 30-member family has arrived by 84 s."""
+    seeing, blind = fam("t7", (), 90.0), fam("t7", tuple(f"agent_defaults.{o}" for o in BLIND), 90.0)
     reacted = agent_rate(seeing, "a", lambda o: o.reacted)
     safe = [run_rate(x, lambda r: r.collisions == 0) for x in (seeing, blind)]
     show("t7", reacted=reacted, safe_seeing=safe[0], safe_blind=safe[1])
     assert holds(reacted) and holds(safe[0]) and differs(*safe)
-    real_member(tmp_path, "t7", (), 120.0)
+    real_member(tmp_path, "t7", (), 90.0)
 
 
 # --- S1-S4: local minima, per planner, on one family ----------------------------------------------
 
-S_DURATION = 300.0  # [s] long enough for S3's slow escape (about 220 s); a stall is judged over 60 s
-S1_DURATION = 400.0  # [s] as written: classic VFF creeps along the cell for ~5 min before it stops
+S_DURATION = 300.0  # [s] S3's slow escape: members 1-10 arrive by 277 s; a stall is judged over 60 s
+S4_DURATION = 250.0  # [s] S4's members 1-10 arrive by 242 s (the 30-member family, 300 s)
+# [s] S1 and S2: every measure asserted is decided by then and cannot change later: a stall
+# that has happened, an arrival that has not (the 30-member families, 300 s, arrive nowhere).
+# S1's members 1-10 first stall by 69 s (vff), 177 s (vff-com), 184 s (vff-com-aux).
+S1_DURATION = 200.0
+MINIMUM_DURATION = 150.0
 
 
 def test_s1_classic_vff_stalls_and_so_does_centre_of_mass_with_the_dissertations_gains(
@@ -223,7 +303,8 @@ def test_s1_classic_vff_stalls_and_so_does_centre_of_mass_with_the_dissertations
 ) -> None:
     """Fig. 7: classic VFF stalls at the protuberance; Fig. 9: centre-of-mass VFF passes from the
     same start. On S1's family every planner stalls (a 60 s window without 0.3 m of new progress)
-    and none arrives within 400 s: with K_cent = K_rep = 2 (the tables list no K_cent) the
+    and none arrives within 200 s (nor within 300 s in the 30-member family): with
+    K_cent = K_rep = 2 (the tables list no K_cent) the
     centre of mass does not get the robot past the protuberance, so the success rates of classic
     VFF, centre of mass and centre of mass + auxiliary point do not differ (measured; the former
     k_cent = 0.5 does not pass on this family either, docs/fidelity.md)."""
@@ -243,7 +324,7 @@ def test_s1_classic_vff_stalls_and_so_does_centre_of_mass_with_the_dissertations
         arrived["vff"], arrived["vff-com-aux"]
     )
     assert all(agent_rate(v, "a", lambda o: o.collisions == 0).p >= HOLDS for v in runs.values())
-    real_member(tmp_path, "s1-vff-minimum", (), S1_DURATION)
+    real_member(tmp_path, "s1-vff-minimum", (f'{PL}.name="vff"',), S1_DURATION)
 
 
 def test_s3_aligned_is_slow_but_escapes_and_s4_auxiliary_point(tmp_path: Path) -> None:
@@ -254,7 +335,7 @@ def test_s3_aligned_is_slow_but_escapes_and_s4_auxiliary_point(tmp_path: Path) -
     described) it arrives a few seconds earlier on the same path (measured, docs/fidelity.md)."""
     unit = fam("s3-com-aligned", (), S_DURATION)
     variable = fam("s3-com-aligned", (f'{PL}.weights="variable"',), S_DURATION)
-    aux = fam("s4-com-aux-aligned", (), S_DURATION)
+    aux = fam("s4-com-aux-aligned", (), S4_DURATION)
     slow = agent_rate(unit, "a", lambda o: o.first_stall is not None and o.arrived)
     arrived = {
         k: agent_rate(v, "a", lambda o: o.arrived)
@@ -281,8 +362,10 @@ def test_s2_vff90_stalls_where_classic_vff_also_stalls() -> None:
     """Fig. 8: the 90° force (always the same direction) leads the robot into a local minimum;
     the control is classic VFF on the same family, which stalls there as well (the dissertation
     says the 90° force improves on classic VFF; not on this family)."""
-    v90 = fam("s2-vff90-minimum", (), S_DURATION)
-    classic = fam("s2-vff90-minimum", (f'{PL}.name="vff"',), S_DURATION)
-    stuck = [agent_rate(x, "a", lambda o: o.stuck) for x in (v90, classic)]
-    show("s2 minimum stuck", vff90=stuck[0], vff=stuck[1])
+    v90 = fam("s2-vff90-minimum", (), MINIMUM_DURATION)
+    classic = fam("s2-vff90-minimum", (f'{PL}.name="vff"',), MINIMUM_DURATION)
+    stuck = [
+        agent_rate(x, "a", lambda o: o.first_stall is not None and not o.arrived) for x in (v90, classic)
+    ]
+    show("s2 minimum stalled, not arrived", vff90=stuck[0], vff=stuck[1])
     assert holds(stuck[0]) and holds(stuck[1]) and not differs(*stuck)  # no better than classic VFF here
