@@ -290,7 +290,7 @@ def _checker(t: Any) -> Check:
 
 @dataclass(frozen=True)
 class _Schema:
-    cls: type
+    cls: type[Any]  # a message dataclass: KIND, VERSION and its fields
     fields: tuple[str, ...]
     checks: tuple[Check, ...]
     required: frozenset[str]
@@ -349,7 +349,8 @@ def convert(data: Any, cls: type[T]) -> T:
         body = msgpack.unpackb(msgpack.packb(data, use_bin_type=True), raw=False, strict_map_key=True)
     except (TypeError, ValueError, OverflowError) as exc:
         raise DecodeError("malformed", f"{cls.__name__}: not plain data ({exc})") from None
-    return _struct(cls)(body, cls.__name__)  # type: ignore[no-any-return]
+    target: type = cls  # the checks are cached per class
+    return _struct(target)(body, cls.__name__)
 
 
 def decode(payload: bytes, expect: type[M] | None = None) -> M:
