@@ -2,7 +2,7 @@
 
 Contract (shape, finite, deterministic, unknown parameters refused), the pieces the papers state
 (VFH+D's eq. (2) and decay, ORCA's peer extrapolation, the velocity adapter and its stop), and the
-issue's closed loops: every planner reaches the goal and stops in an empty room and reaches it in
+closed loops asked of every baseline: each reaches the goal and stops in an empty room and reaches it in
 t1, ORCA keeps two head-on agents more than 2r apart, VFH+ passes a gap VFF cannot. Each over a
 family of perturbed starts through ``experiments.local.run_local`` (the same Sim and pipelines as
 the processes) and one member over real processes whose trajectory hash must equal the in-process
