@@ -125,7 +125,7 @@ def planner_value(name: str, scenario: Scenario) -> str:
     if own.get("name") == name:
         return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in own.items()) + "}"
     radii = {a.radius for a in scenario.agents}
-    fields = {f.name: f.default for f in dataclasses.fields(planner_class(name))}
+    fields: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(planner_class(name))}
     if "radius" in fields and len(radii) == 1 and (r := radii.pop()) != BASE_RADIUS:
         return f'{{name = "{name}", radius = {round(float(fields["radius"]) + r - BASE_RADIUS, 6)!r}}}'
     return f'{{name = "{name}"}}'
@@ -360,13 +360,13 @@ def tables(spec: CompareSpec, source: str, sets: Sequence[str], out: Path) -> li
     ]
     for r in rows:
         runs = f"{r.runs}" + (f" ({r.failed} failed)" if r.failed else "")
-        cells = [interval_text(r.estimates[c]) for c, *_ in METRICS]
+        texts = [interval_text(r.estimates[c]) for c, *_ in METRICS]
         vs = "-" if r.planner == ref_name else _p(pair_test(refs[r.others], r, "success"))
         lines.append(
             f"| {r.planner} | "
             + "".join(f"{v} | " for v in r.others)
             + f"{runs} | "
-            + " | ".join(cells)
+            + " | ".join(texts)
             + f" | {vs} |"
         )
     lines += [

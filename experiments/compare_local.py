@@ -40,7 +40,7 @@ def member(
     except Exception as e:  # a planner or solver failure is the run's status 1, like a crashed process
         return FAILED, None, None, time.monotonic() - t0, f"{type(e).__name__}: {e}"
     wall = time.monotonic() - t0
-    result = dict(run.result)
+    result: dict[str, Any] = dict(run.result)
     result.update(completed=True, wall_time=wall, ticks_per_s=result["ticks"] / wall if wall > 0 else None)
     traj = None
     if keep:

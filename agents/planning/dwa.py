@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar, Literal
+from typing import ClassVar, Literal, cast
 
 import numpy as np
 
@@ -143,7 +143,7 @@ class Dwa:
         m = view.memory
         if not m or "pose" not in m:
             return 0.0, 0.0
-        x0, y0, th0, t0 = m["pose"]  # type: ignore[misc]
+        x0, y0, th0, t0 = cast(tuple[float, float, float, float], m["pose"])
         span = view.t - t0
         if not span > 0:
             return 0.0, 0.0
@@ -197,7 +197,6 @@ class Dwa:
         admissible |= vf <= 1e-9  # turning on the spot cannot hit what the robot is not touching
         # heading at the pose after sim_time on the arc
         a = th + wf * self.sim_time
-        ex, ey = x, y
         sm = np.abs(wf) < 1e-9
         sw1 = np.where(sm, 1.0, wf)
         ex = np.where(sm, x + vf * self.sim_time * math.cos(th), x + vf / sw1 * (np.sin(a) - math.sin(th)))
@@ -218,7 +217,7 @@ class Dwa:
         v_a, w_a = self.current(view)
         v, w = self.window(v_a, w_a)
         total, ok = self.scores(view, v, w)
-        memory = {"pose": (view.position[0], view.position[1], view.heading, view.t)}
+        memory: dict[str, object] = {"pose": (view.position[0], view.position[1], view.heading, view.t)}
         memory["seen"] = tuple(map(tuple, self.seen(view).tolist()))  # tuples: plans compare with ==
         if ok.any():
             k = int(np.argmax(np.where(ok, total, -np.inf)))

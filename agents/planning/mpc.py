@@ -61,7 +61,7 @@ def _solver(
     gx, gy = par[3], par[4]
     st = ca.reshape(par[5 : 5 + 3 * n_static], 3, n_static)
     dy_ = ca.reshape(par[5 + 3 * n_static :], 5, n_dyn)
-    cost = 0
+    cost: Any = 0  # a CasADi expression once the first term is added
     cons = []
     for k in range(n):
         v, w = u[0, k], u[1, k]
@@ -75,8 +75,8 @@ def _solver(
             oy = dy_[1, j] + dy_[3, j] * (k + 1) * h
             cons.append((x - ox) ** 2 + (y - oy) ** 2 - (radius + dy_[4, j]) ** 2 + s[n_static + j])
     cost += rho * ca.sumsqr(s)
-    nlp = {"x": ca.vertcat(ca.vec(u), s), "f": cost, "g": ca.vertcat(*cons), "p": par}
-    opts = {
+    nlp: dict[str, Any] = {"x": ca.vertcat(ca.vec(u), s), "f": cost, "g": ca.vertcat(*cons), "p": par}
+    opts: dict[str, Any] = {
         "ipopt.print_level": 0,
         "print_time": False,
         "ipopt.sb": "yes",

@@ -32,6 +32,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 import pyrvo
@@ -100,7 +101,7 @@ class Orca:
         m = view.memory
         if not m or "pose" not in m:
             return 0.0, 0.0
-        x0, y0, t0 = m["pose"]  # type: ignore[misc]
+        x0, y0, t0 = cast(tuple[float, float, float], m["pose"])
         span = view.t - t0
         if not span > 0:
             return 0.0, 0.0
