@@ -2,7 +2,7 @@
 
 Runs the real command (world, agents and, with --save, the viewer bridge as processes), alternating
 the two settings so that machine load drifts hit both alike, and reads ``ticks_per_s`` from each
-run's result.json. Issue 6 target: saving costs under 20% of throughput.
+run's result.json. The target: saving costs under 20% of throughput.
 
     .venv/bin/python bench/viz.py [--repeat 3] [--scenario t3] [--duration S]
 """
