@@ -12,7 +12,9 @@ import contextlib
 import ctypes
 import os
 import signal
-from collections.abc import Callable
+import subprocess
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 PR_SET_PDEATHSIG = 1
@@ -54,3 +56,19 @@ def write_atomic(path: Path, data: bytes | str) -> None:
         os.fsync(f.fileno())
     os.replace(tmp, path)
     fsync_path(path.parent)
+
+
+def signal_group(p: subprocess.Popen[bytes], sig: int) -> None:
+    """Send ``sig`` to ``p``'s process group (it leads one); a group already gone is no error."""
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(p.pid, sig)
+
+
+def terminate(procs: Sequence[subprocess.Popen[bytes]], grace: float) -> None:
+    """SIGTERM every process's group, then wait for them up to ``grace`` [s] in all."""
+    for p in procs:
+        signal_group(p, signal.SIGTERM)
+    deadline = time.monotonic() + grace
+    for p in procs:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            p.wait(max(0.0, deadline - time.monotonic()))

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import secrets
 import shutil
 import signal
@@ -35,7 +34,8 @@ from typing import Any
 
 from agents import fieldcache
 from comms import session
-from comms.osutil import die_with_parent
+from comms.osutil import die_with_parent, terminate
+from comms.osutil import signal_group as _signal
 from world import maps
 from world.join import PREFIX
 from world.scenario import Scenario
@@ -292,12 +292,7 @@ class Launch:
         with self._procs_lock:
             self._stopping.set()
             procs = list(self.procs.values())
-        for p in procs:
-            _signal(p, signal.SIGTERM)
-        deadline = time.monotonic() + GRACE
-        for p in procs:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(max(0.0, deadline - time.monotonic()))
+        terminate(procs, GRACE)
         self.kill_all()
 
     def kill_all(self) -> None:
@@ -340,11 +335,6 @@ def _describe(status: int) -> str:
         with contextlib.suppress(ValueError):
             return f"was killed by {signal.Signals(-status).name}"
     return f"exited with status {status}"
-
-
-def _signal(p: subprocess.Popen[bytes], sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(p.pid, sig)
 
 
 def _relay(p: subprocess.Popen[bytes], copy: Path) -> None:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
 import signal
 import subprocess
 import sys
@@ -26,7 +25,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from comms.osutil import die_with_parent
+from comms.osutil import die_with_parent, terminate
+from comms.osutil import signal_group as _signal
 
 GRACE = 2.0  # [s] between SIGTERM and SIGKILL when stopping the agents
 INTERRUPTED = 130
@@ -125,12 +125,7 @@ class Supervisor:
         with self._lock:
             self._stopping.set()
             procs = list(self.procs.values())
-        for p in procs:
-            _signal(p, signal.SIGTERM)
-        deadline = time.monotonic() + GRACE
-        for p in procs:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                p.wait(max(0.0, deadline - time.monotonic()))
+        terminate(procs, GRACE)
         self.kill_all()
 
     def kill_all(self) -> None:
@@ -151,11 +146,6 @@ def _describe(status: int) -> str:
         with contextlib.suppress(ValueError):
             return f"was killed by {signal.Signals(-status).name}"
     return f"exited with status {status}"
-
-
-def _signal(p: subprocess.Popen[bytes], sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError, PermissionError):
-        os.killpg(p.pid, sig)
 
 
 def supervise(req: AgentsRequest) -> int:
