@@ -21,14 +21,16 @@ run: $(STAMP)
 
 test: $(STAMP) browser netns-tools
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/pytest -q
 
 # The quick loop: lint and the unit and in-process tests of single modules (no real processes).
 FAST := tests/test_messages.py tests/test_control.py tests/test_planners.py tests/test_perception.py \
 	tests/test_localization.py tests/test_scenario.py tests/test_perturb.py tests/test_camera.py \
-	tests/test_planner_scenarios.py
+	tests/test_planner_scenarios.py tests/test_roster.py tests/test_layout.py
 test-fast: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/pytest -q $(FAST)
 
 # Headless Chromium for the web-viewer test (Debian's package; needs root, else the test says why it skips)

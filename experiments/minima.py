@@ -12,7 +12,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any, cast
 
 from scipy import stats
 
@@ -46,7 +48,7 @@ def run_family(kind: str, members: int, out: Path, duration: float) -> None:
                 if (kind, str(seed), planner) in done:
                     continue
                 s = scenario_from_dict(scenario_dict(kind, seed, planner, duration))
-                a = run_local(s).result["agents"]["a"]
+                a = cast(Mapping[str, Any], run_local(s).result["agents"])["a"]
                 w.writerow([kind, seed, planner, int(a["arrived"]), int(a["stalled"]), a["collisions"],
                             a["time_to_goal"] or "", round(a["path_length"], 3)])  # fmt: skip
                 f.flush()

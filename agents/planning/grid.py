@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -103,6 +103,8 @@ class KnownMap:
     components: tuple[Component, ...]
     nearest_flat: np.ndarray  # (rows * cols,) flat index of the nearest occupied cell
     free_flat: np.ndarray  # (rows * cols,) flat index of the nearest free cell
+    # (x0 [m], y0 [m], cell [m], rows, cols, nearest_flat as a list): set in __post_init__
+    _lut: tuple[float, float, float, int, int, list[int]] = field(init=False, repr=False)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, object], cell: float = 0.1) -> KnownMap:
@@ -128,7 +130,7 @@ class KnownMap:
         rows = math.ceil(max(ys) / cell - _EPS) + 1 - i0
         origin = (round(j0 * cell, 12), round(i0 * cell, 12))
         occ = _rasterize(polys, circles, origin, cell, rows, cols)
-        return cls.from_occupancy(occ, origin, cell, bounds)  # type: ignore[arg-type]
+        return cls.from_occupancy(occ, origin, cell, bounds)
 
     @classmethod
     def from_occupancy(
@@ -195,7 +197,7 @@ class KnownMap:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.occupancy.shape  # type: ignore[return-value]
+        return self.occupancy.shape
 
     def __post_init__(self) -> None:
         rows, cols = self.occupancy.shape

@@ -89,7 +89,7 @@ class Vff90(PlannerParams):
 
 def _kept_side(memory: object) -> int | None:
     if isinstance(memory, dict) or hasattr(memory, "get"):
-        side = memory.get("side")  # type: ignore[union-attr]
+        side = memory.get("side")
         if side in (1, -1):
             return int(side)
     return None

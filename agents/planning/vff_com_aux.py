@@ -84,12 +84,12 @@ class VffCenterOfMassAux(VffCenterOfMass):
             if math.hypot(q[0] - p[0], q[1] - p[1]) < self.reach or abs(beta) < threshold:
                 held = None
         if held is None:
-            k = self._in_the_way(m, p, horizon)
-            if k is not None:
-                c = self.center(m, k, p, g, memo)
+            near = self._in_the_way(m, p, horizon)
+            if near is not None:
+                c = self.center(m, near, p, g, memo)
                 beta = _beta(p, c, g)
                 if abs(beta) > threshold:
-                    held = (self._aux_point(m, k, p, c, g, beta), k)
+                    held = (self._aux_point(m, near, p, c, g, beta), near)
         target = g if held is None else held[0]
         parts = self.base_terms(view, horizon, target, memo)
         if held is None:
