@@ -16,8 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-BAD_INPUT = 2
-INTERRUPTED = 130
+from experiments.status import INTERRUPTED, bad_input
 
 
 def _speed(text: str) -> float:
@@ -203,12 +202,6 @@ def _overrides(args: argparse.Namespace) -> tuple[str, ...]:
     return (*args.set, *extra)
 
 
-def _bad_input(message: str) -> int:
-    """Say what is wrong with the command line or its input, in one line; the exit status for it."""
-    print(f"rasteirinho: {message}", file=sys.stderr)
-    return BAD_INPUT
-
-
 def load(args: argparse.Namespace) -> Any:
     """The scenario, fully validated (planner and controller included); raises ScenarioError."""
     from experiments.validate import validated
@@ -225,9 +218,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         scenario = load(args)
         speed = _pace(args)
     except (ScenarioError, ValueError) as e:
-        return _bad_input(str(e))
+        return bad_input(str(e))
     if args.plot is not None and args.mode == "realtime":
-        return _bad_input(
+        return bad_input(
             "--plot draws a lockstep replay, which a realtime run cannot match; drop one of them"
         )
     if args.save is not None:  # its directory first: nothing is created when it cannot be
@@ -237,7 +230,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             if not os.access(where, os.W_OK):
                 raise PermissionError(13, "permission denied")
         except OSError as e:
-            return _bad_input(
+            return bad_input(
                 f"{args.save}: cannot write a recording there ({e.strerror}); pass --save FILE.rrd elsewhere"
             )
     req = launcher.RunRequest(source=args.scenario, overrides=_overrides(args), speed=speed)
@@ -248,7 +241,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         probe.write_text("")
         probe.unlink()
     except OSError as e:
-        return _bad_input(
+        return bad_input(
             f"{out}: cannot write there ({e.strerror}); pass --out DIR with a writable directory"
         )
     viz: list[str] = []
@@ -259,7 +252,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.save:
         viz += ["--save", str(args.save.resolve())]
     if args.secure and args.zenoh_config and viz:
-        return _bad_input(
+        return bad_input(
             "--secure with --zenoh-config cannot start a viewer (it takes one config file); drop one"
         )
     host = args.listen_host or session.LOOPBACK
@@ -267,11 +260,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     ids = [a.id for a in scenario.agents]
     unknown = [a for a in remote if a not in ids]
     if unknown:
-        return _bad_input(
+        return bad_input(
             f"--remote-agents {','.join(unknown)}: not agents of {scenario.name} ({', '.join(ids)})"
         )
     if remote and host in (session.LOOPBACK, "localhost"):
-        return _bad_input("--remote-agents needs --listen-host ADDR: an address the agents' host can reach")
+        return bad_input("--remote-agents needs --listen-host ADDR: an address the agents' host can reach")
     if host not in (session.LOOPBACK, "localhost"):
         print(
             f"rasteirinho: warning: the world listens on {host}: reachable from other hosts", file=sys.stderr
@@ -319,7 +312,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         from world.generate import KINDS, scenario_dict, to_toml
 
         if args.name not in KINDS:
-            return _bad_input(f"scenarios generate needs a KIND: one of {', '.join(KINDS)}")
+            return bad_input(f"scenarios generate needs a KIND: one of {', '.join(KINDS)}")
         text = to_toml(scenario_dict(args.name, args.seed, args.planner))
         if args.out is None:
             print(text, end="")
@@ -328,11 +321,11 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
         return 0
     if args.action == "show":
         if not args.name:
-            return _bad_input("scenarios show needs a NAME; see `rasteirinho scenarios`")
+            return bad_input("scenarios show needs a NAME; see `rasteirinho scenarios`")
         try:
             print(builtin_text(args.name), end="")
         except ScenarioError as e:
-            return _bad_input(str(e))
+            return bad_input(str(e))
         return 0
     names = builtin_names()
     width = max((len(n) for n in names), default=0)
@@ -352,7 +345,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario, _overrides(args)) if args.no_validate else load(args)
         speed = _pace(args)
     except (ScenarioError, ValueError) as e:
-        return _bad_input(str(e))
+        return bad_input(str(e))
     listen = args.listen or session.endpoint(session.LOOPBACK, 7447)
     fieldcache.prepare(maps.build(scenario).known())  # the agents' map fields, built once per machine
     opts = WorldOptions(
@@ -387,7 +380,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         check_name("run", args.run)
         check_name("agent", args.id)
     except ValueError as e:
-        return _bad_input(str(e))
+        return bad_input(str(e))
     opts = AgentOptions(
         run=args.run, id=args.id, connect=args.connect, zenoh_config=args.zenoh_config, access=args.access
     )
@@ -436,7 +429,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     import subprocess
 
     if not args.recording.is_file():
-        return _bad_input(f"{args.recording}: no such recording; pass a .rrd written by `run --save`")
+        return bad_input(f"{args.recording}: no such recording; pass a .rrd written by `run --save`")
     cmd = [sys.executable, "-m", "viz.view", str(args.recording), "--port", str(args.port)]
     if args.web:
         cmd.append("--web")

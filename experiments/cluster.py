@@ -37,8 +37,8 @@ from pathlib import Path
 from typing import Any
 
 from comms.osutil import write_atomic
+from experiments.status import FAILED, INTERRUPTED
 
-FAILED, INTERRUPTED = 1, 130
 WAIT_FOR_WORKERS = 60.0  # [s] a sweep waits this long for its first worker
 CONNECT_TIMEOUT = 10.0  # [s] to reach the scheduler
 _SPAWN = threading.Lock()  # Launch forks with a preexec_fn: not two of a worker's threads at once

@@ -38,10 +38,10 @@ from typing import Any
 
 from comms.osutil import write_atomic
 from experiments.stats import Estimate, Test, fisher, mann_whitney, mean_ci, rate_ci
+from experiments.status import BAD_INPUT, FAILED, INTERRUPTED, bad_input
 from experiments.summary import interval_text, number
 from world.scenario import Scenario, ScenarioError
 
-BAD_INPUT, FAILED, INTERRUPTED = 2, 1, 130
 PLANNERS = ("vff-com", "vfh+", "vfh+d", "orca", "apf", "dwa", "mpc")
 PLANNER_KEY = "agent_defaults.planner"
 ENGINES = ("processes", "local")
@@ -96,11 +96,6 @@ class Row:
     failed: int  # runs with status 1, left out
     estimates: Mapping[str, Estimate]
     samples: Mapping[str, tuple[float, ...]]
-
-
-def _fail(message: str) -> int:
-    print(f"rasteirinho: {message}", file=sys.stderr)
-    return BAD_INPUT
 
 
 def _toml(v: object) -> str:
@@ -179,11 +174,11 @@ def check(spec: CompareSpec) -> dict[str, Scenario]:
 def run_compare(spec: CompareSpec) -> int:
     """Every scenario's sweep, then its tables and plots; 0 done, 1 a run failed, 2 bad input, 130."""
     if spec.seeds < 1 or spec.jobs < 1:
-        return _fail(f"--seeds and --jobs must be at least 1, not {spec.seeds} and {spec.jobs}")
+        return bad_input(f"--seeds and --jobs must be at least 1, not {spec.seeds} and {spec.jobs}")
     try:
         scenarios = check(spec)
     except ScenarioError as e:
-        return _fail(str(e))
+        return bad_input(str(e))
     worst = 0
     for source, (name, scenario) in zip(spec.scenarios, scenarios.items(), strict=True):
         out = spec.out / name

@@ -23,8 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from comms.osutil import write_atomic
-
-BAD_INPUT, FAILED, INTERRUPTED = 2, 1, 130
+from experiments.status import BAD_INPUT, FAILED, INTERRUPTED
 
 
 def member(

@@ -27,9 +27,9 @@ from pathlib import Path
 
 from comms.osutil import die_with_parent, terminate
 from comms.osutil import signal_group as _signal
+from experiments.status import INTERRUPTED
 
 GRACE = 2.0  # [s] between SIGTERM and SIGKILL when stopping the agents
-INTERRUPTED = 130
 
 
 @dataclass(frozen=True)

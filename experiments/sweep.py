@@ -52,10 +52,9 @@ from experiments.runs import (
     columns,
     row,
 )  # fmt: skip
+from experiments.status import FAILED, INTERRUPTED, bad_input
 from experiments.summary import RATES, PointSummary, print_table, summarize, write_all
 from world.scenario import Scenario, ScenarioError
-
-BAD_INPUT, FAILED, INTERRUPTED = 2, 1, 130
 
 _cell = cell  # the cell text of one value in runs.csv (kept under its old name for callers)
 __all__ = [
@@ -234,11 +233,6 @@ def _local_run(source: str, overrides: tuple[str, ...]) -> dict[str, Any]:
     return {**result, "mode": "local", "completed": True, "wall_time": time.monotonic() - t0}
 
 
-def _fail(message: str) -> int:
-    print(f"rasteirinho: {message}", file=sys.stderr)
-    return BAD_INPUT
-
-
 def _prepare(spec: SweepSpec) -> tuple[list[Axis], list[Point], dict[str, Scenario]]:
     """Parse and validate every grid point (raises ScenarioError, one line)."""
     from experiments.validate import validated
@@ -261,36 +255,38 @@ def run_sweep(spec: SweepSpec) -> int:
 
 def _sweep(spec: SweepSpec) -> int:
     if spec.seeds < 1:
-        return _fail(f"--seeds must be at least 1, not {spec.seeds}")
+        return bad_input(f"--seeds must be at least 1, not {spec.seeds}")
     if spec.jobs < 1:
-        return _fail(f"--jobs must be at least 1, not {spec.jobs}")
+        return bad_input(f"--jobs must be at least 1, not {spec.jobs}")
     if spec.until_width is not None and not 0.0 < spec.until_width < 1.0:
-        return _fail(f"--until-width must be a rate interval width in (0, 1), not {spec.until_width}")
+        return bad_input(f"--until-width must be a rate interval width in (0, 1), not {spec.until_width}")
     if spec.until_width is not None and spec.max_seeds < spec.seeds:
-        return _fail(f"--max-seeds ({spec.max_seeds}) must be at least --seeds ({spec.seeds})")
+        return bad_input(f"--max-seeds ({spec.max_seeds}) must be at least --seeds ({spec.seeds})")
     try:
         axes, points, scenarios = _prepare(spec)
         agent_ids = list(dict.fromkeys(a.id for s in scenarios.values() for a in s.agents))
         header = columns(axes, agent_ids)
     except ScenarioError as e:
-        return _fail(str(e))
+        return bad_input(str(e))
     out = spec.out
     try:
         out.mkdir(parents=True, exist_ok=True)
         meta = out / "sweep.json"
         if meta.exists() and json.loads(meta.read_text()).get("scenario") != spec.source:
-            return _fail(f"{out} holds a sweep of another scenario; pass another --out DIR")
+            return bad_input(f"{out} holds a sweep of another scenario; pass another --out DIR")
         write_atomic(meta, json.dumps({"scenario": spec.source, "sets": list(spec.sets)}).encode())
         runs_file = RunsFile(out / "runs.csv", header)
         existing = runs_file.load()
     except ValueError as e:
-        return _fail(f"{out / 'runs.csv'}: {e}; pass another --out DIR or the same --set keys")
+        return bad_input(f"{out / 'runs.csv'}: {e}; pass another --out DIR or the same --set keys")
     except OSError as e:
-        return _fail(f"{out}: cannot write there ({e.strerror}); pass --out DIR with a writable directory")
+        return bad_input(
+            f"{out}: cannot write there ({e.strerror}); pass --out DIR with a writable directory"
+        )
     try:
         runner = _Runner(spec, axes, scenarios)
     except ClusterError as e:  # --scheduler: unreachable, no worker, another version
-        return _fail(str(e))
+        return bad_input(str(e))
     try:
         return _batches(spec, axes, points, runs_file, existing, runner)
     finally:
