@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from scipy.stats import norm
-from support import rasteirinho
+from support import local_results, rasteirinho
 
 from experiments.local import run_local
 from experiments.stats import fisher, mann_whitney
@@ -21,7 +21,7 @@ SEEDS = range(10)
 
 
 def _family(name: str, sets: Sequence[str], seeds: Sequence[int] = SEEDS) -> list[dict[str, Any]]:
-    return [run_local(load_scenario(name, [*sets, f"seed={s}"])).result for s in seeds]
+    return local_results(name, sets, seeds)
 
 
 def _count(runs: Sequence[dict[str, Any]], hit: Any) -> int:
