@@ -58,6 +58,14 @@ def _scenario_args(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="[s] wall time to wait for every agent to join (default 60 + 2 per agent)",
     )
+    p.add_argument(
+        "--rejoin-wait",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="[s] wall time the run goes on when every agent not done has crashed, for one to "
+        "rejoin (a link down between hosts); default 0: the run ends then",
+    )
 
 
 def _pace(args: argparse.Namespace) -> float | None:
@@ -282,6 +290,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         secure=args.secure is not None,
         secure_mode=args.secure or "users",
         join_timeout=args.join_timeout,
+        rejoin_wait=args.rejoin_wait,
         remote_agents=remote,
         port=args.listen_port,
     )
@@ -360,6 +369,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         lockstep_timeout=args.lockstep_timeout,
         hold_limit=args.hold_limit,
         join_timeout=args.join_timeout,
+        rejoin_wait=args.rejoin_wait,
     )
     last = [0.0]
 

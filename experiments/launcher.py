@@ -60,6 +60,7 @@ class RunRequest:
     remote_agents: tuple[str, ...] = ()  # started elsewhere (`rasteirinho agents`), waited for here
     port: int | None = None  # the world's port; None: a free one
     join_timeout: float | None = None  # [s] for every agent to join; None: the world's default (world.join)
+    rejoin_wait: float = 0.0  # [s] the run goes on when every agent not done is down, for a rejoin
 
 
 @dataclass
@@ -148,6 +149,8 @@ class Launch:
             world_args += ["--mode", r.mode]
         if r.join_timeout is not None:
             world_args += ["--join-timeout", str(r.join_timeout)]
+        if r.rejoin_wait > 0:
+            world_args += ["--rejoin-wait", str(r.rejoin_wait)]
         world_args += list(r.extra_world_args)
         if r.viz_args:
             world_args += ["--observers", "1"]

@@ -215,17 +215,20 @@ def _lease_config(tmp: Path, lease_ms: int) -> Path:
     return path
 
 
-def test_link_down_for_5_s_marks_the_remote_agent_stalled_then_crashed_and_it_rejoins(
+def test_link_down_for_5_s_marks_the_remote_agents_stalled_then_crashed_and_they_rejoin(
     pair: Pair, tmp_path: Path
 ) -> None:
-    """Realtime t3 with agent b on the other host; the veth goes down for 5 s mid-run. With a 2 s
-    lease the world marks b stalled, then crashed; b's supervisor starts it again, it reconnects
-    when the link is back and rejoins; the run completes and nothing is left on either side."""
+    """Realtime t3 with both agents on the other host; the veth goes down for 5 s mid-run. With a
+    2 s lease the world marks each stalled, then crashed; every agent is then down, and
+    ``--rejoin-wait`` keeps the run going (robots stopped) instead of ending it. The supervisor
+    starts the agents again, they reconnect when the link is back and rejoin; the run completes
+    and nothing is left on either side."""
     lease = _lease_config(tmp_path, 2000)
-    args = ["t3", "--remote-agents", "b", "--mode", "realtime", "--speed", "2", "--duration", "28"]
+    args = ["t3", "--remote-agents", "a,b", "--mode", "realtime", "--speed", "2", "--duration", "28"]
+    args += ["--rejoin-wait", "30"]
     world, agents, cmd = _start(pair, tmp_path, [*args, "--zenoh-config", str(lease)])
     assert f"--zenoh-config {lease}" in " ".join(cmd)
-    _udp_links_up(pair, 1)
+    _udp_links_up(pair, 2)
     time.sleep(2.0)
     pair.link(up=False)
     time.sleep(5.0)
@@ -233,12 +236,14 @@ def test_link_down_for_5_s_marks_the_remote_agent_stalled_then_crashed_and_it_re
     assert _wait(world, 120, tmp_path / "world-side.log") == 0
     assert _wait(agents, 15, tmp_path / "agents-side.log") == 0
     res = _result(tmp_path / "w")
-    kinds = [e["event"] for e in res["events"] if e["agent"] == "b"]
-    assert kinds[:3] == ["stalled", "crashed", "rejoined"], res["events"]
-    assert not any(e["agent"] == "a" and e["event"] == "crashed" for e in res["events"])
+    for aid in ("a", "b"):
+        kinds = [e["event"] for e in res["events"] if e["agent"] == aid]
+        assert kinds[:3] == ["stalled", "crashed", "rejoined"], res["events"]
+        assert res["agents"][aid]["crashed_at"] is not None
+        assert f"agent {aid} exited with status 1; starting it again" in (
+            tmp_path / "agents-side.log"
+        ).read_text()
     assert res["completed"] and set(res["agents"]) == {"a", "b"}
-    assert res["agents"]["b"]["crashed_at"] is not None
-    assert "agent b exited with status 1; starting it again" in (tmp_path / "agents-side.log").read_text()
     _nothing_left(pair)
 
 

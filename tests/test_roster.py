@@ -215,3 +215,14 @@ def test_realtime_watchdog_stops_an_old_command_until_a_fresh_one() -> None:
     out = r.account_realtime(3, {"a", "b"}, {"a": True}, newest)
     assert r.phase("a") is P.DONE and out.stop == frozenset() and out.late == 0
     assert [e.event for e in out.events] == ["resumed", "resumed"]
+
+
+@pytest.mark.parametrize("phase", list(Phase))
+def test_rejoining_is_true_exactly_when_some_agent_is_rejoining(phase: Phase) -> None:
+    """What the world asks, with every agent down, before it holds the clock for a rejoin."""
+    r = Roster(["a", "b"], 2)
+    for step in PATH[phase]:
+        step(r)
+    assert r.phase("a") is phase
+    assert r.rejoining() is (phase is Phase.REJOINING)
+    assert r.down("a") is (phase in (Phase.CRASHED, Phase.REJOINING))

@@ -19,6 +19,9 @@ class WorldOptions:
     lockstep_timeout: float = 2.0  # [s] wall time to wait for a command before counting it late
     hold_limit: float = 1.0  # [s] sim time a stalled agent's last command is held before it is stopped
     join_timeout: float | None = None  # [s] wall time to wait for every agent; None: scaled (world.join)
+    # [s] wall time the run goes on once every agent not done is down (crashed or rejoining), for
+    # one to come back, as after a link down between hosts; 0: the run ends at once
+    rejoin_wait: float = 0.0
     multicast: bool = False
     zenoh_config: str | None = None
     access: str | None = None  # JSON overlay with the user dictionary and ACL (``run --secure``)

@@ -93,6 +93,10 @@ class Roster:
     def missing(self) -> list[str]:
         return [a for a in self.ids if not self._e[a].token]
 
+    def rejoining(self) -> bool:
+        """Some crashed agent's token is back (it has not driven again yet)."""
+        return any(e.phase is Phase.REJOINING for e in self._e.values())
+
     def anyone(self) -> bool:
         """Some agent's token is still present."""
         return any(e.token for e in self._e.values())

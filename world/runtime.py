@@ -87,6 +87,7 @@ class WorldRuntime:
         self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0}
         self._tick_wall = array("d")  # wall time of each tick [s], for percentiles
         self._stop = threading.Event()
+        self._all_down_at: float | None = None  # monotonic [s] since every agent not done is down
 
     # -- callbacks (Zenoh threads)
 
@@ -261,7 +262,27 @@ class WorldRuntime:
             on_tick(sim.tick, sim.t)
 
     def _finished(self, last: dict[str, CommandIn]) -> bool:
-        return all(last[a].done or self.roster.down(a) for a in self.ids)
+        """Every agent is done or down. With ``rejoin_wait``, a run whose agents not done are all
+        down goes on for that long for one to come back: realtime ticks on (robots stopped);
+        lockstep holds the clock until a token is back, so no simulated time passes unwatched."""
+        with self._alive_lock:
+            if not all(last[a].done or self.roster.down(a) for a in self.ids):
+                self._all_down_at = None
+                return False
+        wait = self.opts.rejoin_wait
+        if wait <= 0 or all(last[a].done for a in self.ids):
+            return True
+        now = time.monotonic()
+        if self._all_down_at is None:
+            self._all_down_at = now
+        if self.opts.realtime:
+            return now - self._all_down_at >= wait
+        while not self._stop.is_set() and time.monotonic() - self._all_down_at < wait:
+            with self._alive_lock:
+                if self.roster.rejoining():
+                    return False
+            time.sleep(0.05)
+        return True
 
     def _collect_until(self, k: int, deadline: float) -> set[str]:
         """Realtime: take every command that arrives before ``deadline`` (monotonic [s]); the
