@@ -71,3 +71,12 @@ def print_result(result: dict[str, Any], elapsed: float, out: Path) -> None:
         f"completed {_fmt(r.completed)}; trajectory sha256 {r.trajectory_sha256[:16]}…; "
         f"results in {out / 'result.json'}"
     )
+    if r.timing:  # a run over processes: where the world's tick went
+        lockstep = r.mode != "realtime"
+        ms = {k: v / 1e3 for k, v in r.timing.items()}  # [us] -> [ms] per tick
+        wait = "waiting for the agents' commands" if lockstep else "the rest of the period"
+        bound = "; a lockstep tick waits at least one round trip to the farthest agent" if lockstep else ""
+        out_console.print(
+            f"world per tick: sensing {ms.get('sense', 0.0):.2f} ms, {wait} {ms.get('wait', 0.0):.2f} ms, "
+            f"physics {ms.get('physics', 0.0):.2f} ms{bound}"
+        )
