@@ -111,7 +111,7 @@ def test_lockstep_across_namespaces_over_tcp_gives_the_single_host_hash(
     res = _result(tmp_path / "w")
     assert res["completed"] and res["events"] == [] and res["late_commands"] == 0
     assert res["trajectory_sha256"] == reference
-    per_tick = {n: r["timing"]["wait"] / r["ticks"] for n, r in (("one host", single_host), ("veth", res))}
+    per_tick = {n: r["timing"]["wait"] / 1e3 for n, r in (("one host", single_host), ("veth", res))}
     print(f"\nlockstep wait per tick [ms]: {per_tick}")  # the cost of the network, not asserted
     _nothing_left(pair)
 
