@@ -239,7 +239,7 @@ def tick(
 
 
 def fix_counts(state: AgentState) -> dict[str, int]:
-    """The filter's absolute-fix counters, as ``messages.Command.fixes`` carries them."""
+    """The filter's absolute-fix counters, as ``messages.Stats.fixes`` carries them."""
     e = state.ekf
     return {"accepted": e.fixes_accepted, "rejected": e.fixes_rejected, "recovered": e.recoveries}
 

@@ -3,8 +3,9 @@ message counts, around the pure ``pipeline.tick``.
 
 Both the agent process (``agents.runtime``, which hears peers over Zenoh) and the in-process runner
 (``experiments.local``, which hands each agent its peers' messages of the tick before) step an
-agent through :meth:`Receiver.step` and report it with :meth:`Receiver.command`, so the two give
-the same trajectory by construction. The messages handed in must be in (sender, sequence) order:
+agent through :meth:`Receiver.step` and report it with :meth:`Receiver.command` (every tick) and
+:meth:`Receiver.stats` (now and then, and last), so the two give the same trajectory and the same
+counts by construction. The messages handed in must be in (sender, sequence) order:
 each link draws its fates from its own seeded stream, in the order it is asked.
 """
 
@@ -59,22 +60,22 @@ class Receiver:
         self.sent += len(out.net)
         return state, out
 
-    def command(
+    def command(self, tick: int, state: pipeline.AgentState, out: pipeline.Outputs) -> messages.Command:
+        """The ``Command`` answering the Sense of ``tick``."""
+        return messages.Command(tick=tick, v=out.v, w=out.w, seq=state.seq, est=out.est, done=out.done)
+
+    def stats(
         self,
         tick: int,
         state: pipeline.AgentState,
-        out: pipeline.Outputs,
+        final: bool = False,
         rejected: Mapping[str, int] | None = None,
         transport: messages.Json = None,
-    ) -> messages.Command:
-        """The ``Command`` answering the Sense of ``tick``, with the agent's statistics so far."""
-        return messages.Command(
+    ) -> messages.Stats:
+        """The agent's statistics so far, as of the Sense of ``tick`` (``final``: its last)."""
+        return messages.Stats(
             tick=tick,
-            v=out.v,
-            w=out.w,
-            seq=state.seq,
-            est=out.est,
-            done=out.done,
+            final=final,
             sent=self.sent,
             received=self.received,
             dropped=self.dropped,

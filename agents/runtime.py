@@ -4,11 +4,13 @@ It asks the world for its configuration (a queryable), then per tick: waits for 
 waits until it has heard every peer message up to the watermarks the world sent (bounded,
 counted), passes them in sequence order through its receiver-side loss model, runs the pipeline,
 and publishes its peer messages, then its ``Command`` (which carries its own latest sequence
-number), then telemetry. It exits when the world says the run is done (status 0) or when the
-world's liveliness token disappears (status 1, also while it waits for its configuration).
+number), then telemetry; about once per simulated second, at the tick it first reports done and
+just before it exits, its ``Stats`` too (its message counts, ledger and refusals, for the result).
+It exits when the world says the run is done (status 0) or when the world's liveliness token
+disappears (status 1, also while it waits for its configuration).
 
 Everything heard is decoded strictly and checked for plausibility (``agents.guard``) in the Zenoh
-callbacks; refusals are counted by reason and reported in every ``Command`` and in telemetry.
+callbacks; refusals are counted by reason and reported in its ``Stats`` and in telemetry.
 After a stall (SIGSTOP, then SIGCONT) the queued Senses are all valid and in order, and only the
 newest is acted on.
 
@@ -16,7 +18,7 @@ Realtime mode (the world's config reply says so): the agent opens a second Zenoh
 UDP, to the UDP twin of the endpoint it reached the world at, for its peer messages, published
 best effort with congestion control DROP, and acts on every Sense as it comes, with whatever
 peer messages have arrived by then: it waits for no watermark. Messages the UDP transport loses
-show as sequence gaps, counted per sender in the ``transport`` entry of each Command, beside the
+show as sequence gaps, counted per sender in the ``transport`` entry of its Stats, beside the
 links Zenoh reports in use.
 """
 
@@ -27,6 +29,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import zenoh
@@ -37,6 +40,7 @@ from agents.guard import Guard, Rejections
 from agents.receiver import PeerMessage, Receiver
 from comms import messages, session
 from comms.keys import TOPICS, Keys
+from comms.loss import compact
 from comms.schema import AgentSetup, KnownMap
 
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
@@ -211,6 +215,7 @@ class AgentRuntime:
         self._inbox: Inbox | None = None
         self.watermark_timeouts = 0
         self.skipped_ticks = 0
+        self._last: tuple[int, pipeline.AgentState] | None = None  # newest Sense's tick, state after it
         self.net_endpoint: str | None = None  # realtime: the world's UDP endpoint for peer traffic
         self.net_links: list[dict[str, str]] = []  # realtime: the peer-traffic links Zenoh reports
         self._net_session: zenoh.Session | None = None
@@ -308,8 +313,12 @@ class AgentRuntime:
             block = zenoh.CongestionControl.BLOCK
             cmd_pub = z.declare_publisher(keys.cmd(opts.id), congestion_control=block)
             tele_pub = z.declare_publisher(keys.telemetry(opts.id))
+            # reliable and blocking: the final Stats reaches the world before the token goes
+            stats_pub = z.declare_publisher(
+                keys.stats(opts.id), congestion_control=block, reliability=zenoh.Reliability.RELIABLE
+            )
             token = z.liveliness().declare_token(keys.alive("agent", opts.id))
-            status = self._loop(config, inbox, cmd_pub, net_pub, tele_pub)
+            status = self._loop(config, inbox, cmd_pub, net_pub, tele_pub, stats_pub)
             token.undeclare()
             return status
         finally:
@@ -363,10 +372,40 @@ class AgentRuntime:
         cmd_pub: zenoh.Publisher,
         net_pub: dict[str, zenoh.Publisher],
         tele_pub: zenoh.Publisher,
+        stats_pub: zenoh.Publisher,
     ) -> int:
+        """Answer every Sense; publish ``Stats`` every simulated second, at the tick the agent
+        first reports done, and as its last word on the way out (``final``)."""
         receiver = Receiver(config)
+        realtime = self.net_endpoint is not None
+        every = max(1, round(1.0 / config.dt))  # [ticks] between Stats (a simulated second)
+
+        def publish_stats(final: bool) -> None:
+            if self._last is None:
+                return  # never acted on a Sense: nothing to report
+            tick, state = self._last
+            transport = {"links": self.net_links, "lost": inbox.gaps()} if realtime else None
+            stats_pub.put(messages.encode(receiver.stats(tick, state, final, self.rejected, transport)))
+
+        try:
+            return self._steps(config, inbox, receiver, cmd_pub, net_pub, tele_pub, publish_stats, every)
+        finally:
+            publish_stats(True)
+
+    def _steps(
+        self,
+        config: AgentConfig,
+        inbox: Inbox,
+        receiver: Receiver,
+        cmd_pub: zenoh.Publisher,
+        net_pub: dict[str, zenoh.Publisher],
+        tele_pub: zenoh.Publisher,
+        publish_stats: Callable[[bool], None],
+        every: int,
+    ) -> int:
         state = pipeline.initial_state(config)
         first = True
+        done = False
         realtime = self.net_endpoint is not None
         while not self._stop.is_set():
             try:
@@ -391,14 +430,17 @@ class AgentRuntime:
                 if not inbox.wait(upto, self.opts.watermark_timeout):
                     self.watermark_timeouts += 1
             state, out = receiver.step(state, sense, inbox.drain(upto))
+            self._last = (sense.tick, state)
             for m in out.net:
                 net_pub[m.KIND].put(messages.encode(m))
-            transport = {"links": self.net_links, "lost": inbox.gaps()} if realtime else None
-            cmd = receiver.command(sense.tick, state, out, self.rejected, transport)
-            cmd_pub.put(messages.encode(cmd))
+            cmd_pub.put(messages.encode(receiver.command(sense.tick, state, out)))
+            if sense.tick % every == 0 or (out.done and not done):
+                publish_stats(False)
+            done = done or out.done
             data = pipeline.telemetry(out, state)
-            data["rejected"] = cmd.rejected
-            data.update(sent=cmd.sent, links=cmd.links, depth=sense.depth)  # for the viewer
+            data["rejected"] = self.rejected
+            links = compact(receiver.ledger)
+            data.update(sent=receiver.sent, links=links, depth=sense.depth)  # for the viewer
             tele_pub.put(messages.encode(messages.Telemetry(config.id, sense.tick, sense.t, data)))
         return 1
 

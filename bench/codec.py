@@ -52,13 +52,6 @@ class Command(msgspec.Struct, frozen=True, forbid_unknown_fields=True, tag="cmd"
     seq: int
     est: tuple[float, ...]
     done: bool
-    sent: int
-    received: int
-    dropped: int
-    links: dict[str, tuple[int, ...]]
-    rejected: dict[str, int] = {}
-    fixes: dict[str, int] = {}
-    transport: Any = None
 
 
 def samples(peers: int) -> tuple[messages.Sense, messages.Command]:
@@ -84,12 +77,6 @@ def samples(peers: int) -> tuple[messages.Sense, messages.Command]:
         seq=310,
         est=(2.49, 3.26, 1.19),
         done=False,
-        sent=310,
-        received=290,
-        dropped=12,
-        links={f"{p}/{t}": (100, 95, 5, 0, 0, 0) for p in ids for t in ("pose", "obstacle")},
-        rejected={},
-        fixes={"accepted": 12, "rejected": 1, "recovered": 0},
     )
     return sense, cmd
 

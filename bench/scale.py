@@ -166,17 +166,20 @@ def sensing(trees: list[Path], ns: list[int], ticks: int, repeat: int, d: Path) 
 
 
 def child_intake(n: int) -> None:
-    """One agent's Command in an N-agent run as the world decodes it (its per-link counts for
-    2 (N - 1) links ride on every one): us per decode, best of several rounds."""
+    """One agent's Command in an N-agent run as the world decodes it (in trees where its per-link
+    counts for 2 (N - 1) links ride on every one, with them): us per decode, best of several rounds."""
+    import dataclasses
     import timeit
 
     from comms import messages
 
     links = {f"r{i:03d}/{t}": (50, 49, 1, 0, 0, 0) for i in range(n - 1) for t in ("pose", "obstacle")}
-    cmd = messages.Command(
+    full = dict(
         tick=5, v=0.1, w=0.2, seq=9, est=(1.0, 2.0, 0.3), done=False, sent=10, received=300, dropped=1,
         links=links, fixes={"accepted": 3, "rejected": 0, "recovered": 0},
     )  # fmt: skip
+    names = {f.name for f in dataclasses.fields(messages.Command)}  # a tree whose Command has fewer fields
+    cmd = messages.Command(**{k: v for k, v in full.items() if k in names})  # type: ignore[arg-type]
     payload = messages.encode(cmd)
     best = min(timeit.repeat(lambda: messages.decode(payload, messages.Command), number=50, repeat=9)) / 50
     print(json.dumps({"decode_us": best * 1e6}))

@@ -40,6 +40,9 @@ class Keys:
     def cmd(self, agent: str) -> str:
         return f"{self.prefix}/cmd/{agent}"
 
+    def stats(self, agent: str) -> str:
+        return f"{self.prefix}/stats/{agent}"
+
     def net(self, topic: str, agent: str) -> str:
         return f"{self.prefix}/net/{topic}/{agent}"
 
@@ -65,6 +68,10 @@ class Keys:
     @property
     def all_cmd(self) -> str:
         return f"{self.prefix}/cmd/*"
+
+    @property
+    def all_stats(self) -> str:
+        return f"{self.prefix}/stats/*"
 
     @property
     def all_net(self) -> str:

@@ -299,8 +299,8 @@ LEDGER_FIELDS = ("received", "delivered", "dropped", "out_of_range", "late", "du
 
 def compact(ledger: Ledger) -> dict[str, tuple[int, ...]]:
     """The counts as ``{"<sender>/<topic>": (received, delivered, dropped, out_of_range, late,
-    duplicates)}``, small enough to ride on every command."""
-    return {  # the fields spelled out, in LEDGER_FIELDS order: this runs for every command
+    duplicates)}``, as an agent's ``Stats`` and telemetry carry them."""
+    return {  # the fields spelled out, in LEDGER_FIELDS order: this runs for every telemetry
         f"{s}/{t}": (c.received, c.delivered, c.dropped, c.out_of_range, c.late, c.duplicates)
         for (s, t), c in sorted(ledger._counts.items())
     }

@@ -60,16 +60,30 @@ class Sense:
 
 @dataclass(frozen=True, slots=True)
 class Command:
-    """Agent -> world, once per tick: the wheel command and the agent's own net sequence."""
+    """Agent -> world, once per tick: the wheel command and the agent's own net sequence. Its
+    statistics travel apart, at a low rate, in :class:`Stats`."""
 
     KIND: ClassVar[str] = "cmd"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
     tick: int
     v: float  # linear velocity [m/s]
     w: float  # angular velocity [rad/s]
     seq: int  # highest net sequence number this agent has published
     est: tuple[float, ...]  # estimated pose (x, y, heading) [m, m, rad]
     done: bool  # the controller has converged on the final goal
+
+
+@dataclass(frozen=True, slots=True)
+class Stats:
+    """Agent -> world, about once per simulated second, at the tick the agent first reports done,
+    and once more just before it exits (``final``): its counters so far, which the world keeps
+    the newest of per agent for ``result.json``. A crashed agent's numbers are therefore those of
+    its newest Stats, at most a second of simulated time old."""
+
+    KIND: ClassVar[str] = "stats"
+    VERSION: ClassVar[int] = 1
+    tick: int  # the tick of the agent's newest Sense when these were counted
+    final: bool  # the agent's last word: it is leaving
     sent: int  # net messages published so far
     received: int  # peer net messages heard so far (before the loss model)
     dropped: int  # of those, dropped by the loss model
@@ -167,8 +181,8 @@ class Scene:
     scenario: Json  # the resolved scenario (world.scenario.scenario_to_dict)
 
 
-Message = Sense | Command | Pose | Obstacle | Telemetry | Truth | RunState | Config | Scene
-M = TypeVar("M", Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
+Message = Sense | Command | Stats | Pose | Obstacle | Telemetry | Truth | RunState | Config | Scene
+M = TypeVar("M", Sense, Command, Stats, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
 
 
 # --------------------------------------------------------------------------- arrays
@@ -327,7 +341,8 @@ def _struct(cls: type) -> Check:
 
 
 _SCHEMAS: dict[str, _Schema] = {
-    c.KIND: _schema(c) for c in (Sense, Command, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
+    c.KIND: _schema(c)
+    for c in (Sense, Command, Stats, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
 }
 
 

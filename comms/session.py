@@ -14,7 +14,7 @@ process stopped longer than the lease): it is then dropped as if it had crashed.
 
 Lock-down (``run --secure``, docs/security.md): :func:`write_credentials` gives each process its
 own Zenoh user and password, and the world's session enforces :func:`access_control`, so each
-agent may publish only its own ``cmd``, ``net`` and ``telemetry`` keys and subscribe only to what
+agent may publish only its own ``cmd``, ``stats``, ``net`` and ``telemetry`` keys and subscribe only to what
 it needs. Zenoh itself drops anything else, before our code sees it.
 """
 
@@ -220,7 +220,7 @@ def access_control(
 ) -> dict[str, Any]:
     """The world's Zenoh ``access_control`` section: deny by default; agent X (user, or
     certificate common name with ``by="certs"``, ``agent-X``) may put only on its own ``cmd``,
-    ``net/*`` and ``telemetry`` keys, subscribe only to its ``sense``, every peer's ``net`` and
+    ``stats``, ``net/*`` and ``telemetry`` keys, subscribe only to its ``sense``, every peer's ``net`` and
     the run ``state``, query only its ``config``, and
     declare only its own liveliness token; the viewer (user ``viewer``) may only subscribe and
     ask for the static scene (``scene``, or any agent's ``config`` for its map).
@@ -268,7 +268,7 @@ def access_control(
         }
     ]
     for a in agents:
-        own = [keys.cmd(a), *(keys.net(t, a) for t in TOPICS), keys.telemetry(a)]
+        own = [keys.cmd(a), keys.stats(a), *(keys.net(t, a) for t in TOPICS), keys.telemetry(a)]
         u = agent_user(a)  # also the prefix of its rule, subject and policy ids (all unique)
         rules += [
             _allow(f"{u}-publish", ["put"], "ingress", own),

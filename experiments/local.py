@@ -69,5 +69,7 @@ def run_local(
             on_tick(sim, outs)
         if all(c.done for c in intake.last.values()):
             break
+    for a in ids:  # what each agent process publishes last, just before it exits
+        intake.stats(a, receivers[a].stats(sim.tick - 1, states[a], final=True))
     run.result = run_result(sim).to_dict()
     return run

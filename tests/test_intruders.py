@@ -53,7 +53,7 @@ def _depth() -> bytes:
 def _valid(kind: str, sender: str = "a", tick: int = 5) -> m.Message:
     """A well-formed message of each kind the run's processes subscribe to."""
     if kind == "cmd":
-        return m.Command(tick, 0.1, 0.0, 3, (3.3, 3.0, 0.0), False, 3, 2, 0, {})
+        return m.Command(tick, 0.1, 0.0, 3, (3.3, 3.0, 0.0), False)
     if kind == "sense":
         return m.Sense(tick, tick * 0.1, 0.0, 0.0, 0.0, 0.0, None, _depth(), {"b": 1}, {"b": 5.0})
     if kind == "pose":
@@ -117,7 +117,7 @@ def _mutations() -> list[tuple[str, Mutation]]:
         big = r.choice([1e12, -1e12, 1e30])
         sender = Keys.last_chunk(key)
         if kind == "cmd":
-            v = m.Command(r.randint(0, 200), 0.1, 0.0, 3, (big, 3.0, 0.0), False, 3, 2, 0, {})
+            v = m.Command(r.randint(0, 200), 0.1, 0.0, 3, (big, 3.0, 0.0), False)
             return m.encode(v)
         if kind == "sense":  # a fix a world away, or a depth image of the wrong width
             s = _valid("sense", tick=r.randint(0, 149))
@@ -141,7 +141,7 @@ def _mutations() -> list[tuple[str, Mutation]]:
         seq = -r.randint(2, 10**6)
         sender = Keys.last_chunk(key)
         if kind == "cmd":
-            return m.encode(m.Command(r.randint(0, 200), 0.1, 0.0, seq, (3.3, 3.0, 0.0), False, 3, 2, 0, {}))
+            return m.encode(m.Command(r.randint(0, 200), 0.1, 0.0, seq, (3.3, 3.0, 0.0), False))
         if kind == "pose":
             return m.encode(m.Pose(sender, seq, 0.3, 3.3, 3.0, 0.0, 0.1, 0.0, 0.2))
         if kind == "obstacle":
@@ -156,7 +156,7 @@ def _mutations() -> list[tuple[str, Mutation]]:
         if kind in ("pose", "obstacle"):
             return m.encode(_valid(kind, sender=other))  # sender field names someone else
         if kind == "cmd":  # too fast for any rasteirinho
-            return m.encode(m.Command(r.randint(0, 200), 9.0, 50.0, 3, (3.3, 3.0, 0.0), False, 3, 2, 0, {}))
+            return m.encode(m.Command(r.randint(0, 200), 9.0, 50.0, 3, (3.3, 3.0, 0.0), False))
         if kind == "sense":
             return m.encode(_valid("sense", tick=10**6))
         return m.encode(m.RunState("done", -1))
@@ -281,7 +281,7 @@ deadline = time.monotonic() + 3.0
 tick = 0
 while time.monotonic() < deadline:
     for a in ("a", "b"):
-        z.put(k.cmd(a), m.encode(m.Command(tick, 0.15, 1.0, tick, (3.3, 3.0, 0.0), False, 0, 0, 0, {})))
+        z.put(k.cmd(a), m.encode(m.Command(tick, 0.15, 1.0, tick, (3.3, 3.0, 0.0), False)))
         z.put(k.sense(a), m.encode(m.Sense(tick, tick * 0.1, 0.5, 0.0, 0.01, 0.0, None, depth, {}, {})))
         z.put(k.net("pose", a), m.encode(m.Pose(a, tick, tick * 0.1, 5.0, 3.0, 0.0, 0.1, 0.0, 0.2)))
     z.put(k.state, m.encode(m.RunState("done", tick)))
@@ -336,7 +336,7 @@ for tick in range(n):
     z.put(k.cmd("a"), junk)  # another agent's keys: Zenoh must drop these
     z.put(k.net("pose", "a"), junk)
     z.put(k.telemetry("a"), junk)
-    cmd = m.Command(tick, 0.15, 1.0, 0, (3.3, 3.0, 0.0), False, 0, 0, 0, {})
+    cmd = m.Command(tick, 0.15, 1.0, 0, (3.3, 3.0, 0.0), False)
     z.put(k.cmd("a"), m.encode(cmd))  # a plausible command for a: would steer it if it arrived
     time.sleep(0.002)
 seen["config_a"] = sum(1 for r in z.get(k.config("a"), timeout=2.0) if r.ok is not None)

@@ -50,10 +50,6 @@ EXAMPLES: list[m.Message] = [
         seq=7,
         est=(1.0, 2.0, 0.1),
         done=False,
-        sent=8,
-        received=5,
-        dropped=1,
-        links={"b/pose": (5, 4, 1, 0, 0, 0)},
     ),
     m.Pose(sender="a", seq=1, t=0.1, x=1.0, y=2.0, theta=0.3, v=0.1, w=0.0, radius=0.2),
     m.Obstacle(sender="a", seq=2, t=0.1, points=m.pack_f32(np.array([[5.0, 3.0]]))),
@@ -65,6 +61,7 @@ EXAMPLES: list[m.Message] = [
     ),
     m.RunState(phase="done", tick=10),
     m.Config(agent={"agent": {"id": "a"}, "dt": 0.1}, map={"bounds": [0.0, 0.0, 1.0, 1.0], "polygons": []}),
+    m.Stats(tick=3, final=True, sent=8, received=5, dropped=1, links={"b/pose": (5, 4, 1, 0, 0, 0)}),
 ]
 
 

@@ -131,19 +131,17 @@ def test_inbox_hears_a_peer_again_after_a_burst_longer_than_the_sequence_slack()
     assert inbox.gaps() == {"b": burst}
 
 
-def _command(transport: object) -> messages.Command:
-    return messages.Command(
-        tick=3, v=0.1, w=0.0, seq=4, est=(1.0, 1.0, 0.0), done=False, sent=4, received=4, dropped=0,
-        links={}, transport=transport,
-    )  # fmt: skip
+def _command(transport: object) -> messages.Stats:
+    return messages.Stats(tick=3, final=False, sent=4, received=4, dropped=0, links={}, transport=transport)
 
 
 def test_world_refuses_a_transport_report_that_is_not_a_realtime_agents() -> None:
     ids, lim, bounds = ("a", "b"), {"a": Limits(1.0, 1.0), "b": Limits(1.0, 1.0)}, (0.0, 0.0, 10.0, 10.0)
     lockstep, realtime = CommandGuard(ids, lim, bounds), CommandGuard(ids, lim, bounds, realtime=True)
     good = {"links": [{"dst": "udp/127.0.0.1:7447", "reliability": "BestEffort"}], "lost": {"b": 2}}
-    assert lockstep.check("a", _command(None)) is None and realtime.check("a", _command(good)) is None
-    assert lockstep.check("a", _command(good)) == "bad-transport"  # lockstep agents report none
+    assert lockstep.check_stats("a", _command(None)) is None
+    assert realtime.check_stats("a", _command(good)) is None
+    assert lockstep.check_stats("a", _command(good)) == "bad-transport"  # lockstep agents report none
     forged = [
         {"links": [], "lost": {"b": b"\0"}},  # bytes would break result.json
         {"links": [], "lost": {"a": 1}},  # itself is no peer
@@ -153,4 +151,4 @@ def test_world_refuses_a_transport_report_that_is_not_a_realtime_agents() -> Non
         {"links": [], "lost": {}, "pad": "x" * 1000},
         ["links"],
     ]
-    assert [realtime.check("a", _command(t)) for t in forged] == ["bad-transport"] * len(forged)
+    assert [realtime.check_stats("a", _command(t)) for t in forged] == ["bad-transport"] * len(forged)

@@ -109,24 +109,13 @@ def test_command_decode_fast_path_refuses_and_names_like_before() -> None:
     """The world decodes every agent's per-link counts each tick (O(N) per command): the fast
     path for int tuples and maps must accept the same and name a bad entry the same way."""
     links = {f"r{i:03d}/{t}": (i, 1, 2, 0, 0, 0) for i in range(99) for t in ("pose", "obstacle")}
-    cmd = messages.Command(
-        tick=3,
-        v=0.1,
-        w=0.0,
-        seq=4,
-        est=(1.0, 2.0, 0.0),
-        done=False,
-        sent=1,
-        received=2,
-        dropped=0,
-        links=links,
-    )
-    assert messages.decode(messages.encode(cmd), messages.Command) == cmd
+    cmd = messages.Stats(tick=3, final=False, sent=1, received=2, dropped=0, links=links)
+    assert messages.decode(messages.encode(cmd), messages.Stats) == cmd
     for bad, got in (("x", "str"), (True, "bool"), (1.5, "float")):
         body = msgpack.unpackb(messages.encode(cmd))
         body["links"]["r007/pose"] = [1, bad, 2]
         with pytest.raises(messages.DecodeError, match=f"links.r007/pose: expected int, got {got}"):
-            messages.decode(msgpack.packb(body), messages.Command)
+            messages.decode(msgpack.packb(body), messages.Stats)
 
 
 def test_30_agents_in_process_give_the_same_hash_twice() -> None:

@@ -4,10 +4,11 @@ process accepts").
 Decoding (``comms.messages``) already refuses garbage: wrong kinds and versions, wrong types,
 NaN and infinity, oversized payloads. This module refuses what decodes but cannot be a real
 robot's command for this tick: a speed far past the robot's limits, an estimate far outside the
-map, a sequence number going backwards or jumping ahead of what the agent could have published,
-a malformed ledger. Each refusal has a reason, which the world counts in ``result.json``
-``rejected``. A command that passes is indistinguishable from the agent's own on an open run;
-``run --secure`` (Zenoh access control) is what stops another process from sending one.
+map, a sequence number going backwards or jumping ahead of what the agent could have published;
+and, in an agent's ``Stats``, malformed counts or ledger. Each refusal has a reason, which the
+world counts in ``result.json`` ``rejected``. A command that passes is indistinguishable from
+the agent's own on an open run; ``run --secure`` (Zenoh access control) is what stops another
+process from sending one.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ SEQ_PER_TICK = 2  # net messages an agent publishes per tick at most (a pose and
 SEQ_SLACK = 2  # extra sequence numbers tolerated on top of that
 MAX_REJECTED_KEYS = 32  # reasons an agent may report (they end up in result.json)
 MAX_TRANSPORT_LINKS = 4  # links an agent may report in realtime (it has one UDP session)
-FIX_KEYS = frozenset({"accepted", "rejected", "recovered"})  # Command.fixes counters
+FIX_KEYS = frozenset({"accepted", "rejected", "recovered"})  # Stats.fixes counters
 # agents.control.ControllerParams defaults, for scenarios that leave v_max / w_max unset (the
 # world does not import agents; tests/test_intruders.py checks the two stay equal)
 V_MAX_DEFAULT = 0.15  # [m/s]
@@ -69,18 +70,22 @@ class CommandGuard:
             return "implausible-speed"
         if len(cmd.est) != 3 or not self._inside(cmd.est[0], cmd.est[1]):
             return "implausible-estimate"
-        if min(cmd.sent, cmd.received, cmd.dropped) < 0 or cmd.dropped > cmd.received:
+        return None
+
+    def check_stats(self, aid: str, stats: messages.Stats) -> str | None:
+        """The reason to refuse agent ``aid``'s ``stats`` (they end up in result.json), or None."""
+        if min(stats.sent, stats.received, stats.dropped) < 0 or stats.dropped > stats.received:
             return "bad-counts"
-        for key, counts in cmd.links.items():
+        for key, counts in stats.links.items():
             if key not in self._link_keys or len(counts) != len(LEDGER_FIELDS) or min(counts, default=0) < 0:
                 return "bad-links"
-        if len(cmd.rejected) > MAX_REJECTED_KEYS or any(
-            len(r) > 64 or n < 0 for r, n in cmd.rejected.items()
+        if len(stats.rejected) > MAX_REJECTED_KEYS or any(
+            len(r) > 64 or n < 0 for r, n in stats.rejected.items()
         ):
             return "bad-rejected"
-        if not self._transport_ok(aid, cmd.transport):
+        if not self._transport_ok(aid, stats.transport):
             return "bad-transport"
-        if not cmd.fixes.keys() <= FIX_KEYS or min(cmd.fixes.values(), default=0) < 0:
+        if not stats.fixes.keys() <= FIX_KEYS or min(stats.fixes.values(), default=0) < 0:
             return "bad-fixes"
         return None
 

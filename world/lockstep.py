@@ -3,7 +3,8 @@
 Both the world process (``world.runtime``, which hears commands over Zenoh) and the in-process
 runner (``experiments.local``) hand every agent's ``Command`` to :meth:`Intake.accept` (or its
 lockstep and realtime filters :meth:`Intake.take` and :meth:`Intake.take_newest`), step the
-``Sim`` with :attr:`Intake.last`, and build the result with :func:`run_result`, so the two keep
+``Sim`` with :attr:`Intake.last`, put every agent's newest ``Stats`` in the books with
+:meth:`Intake.stats`, and build the result with :func:`run_result`, so the two keep
 the same books by construction.
 """
 
@@ -39,14 +40,18 @@ class Intake:
         self.cmd_tick[aid] = k
         self.commands[aid] += 1
         self.last[aid] = CommandIn(cmd.v, cmd.w, cmd.est, cmd.done)
-        track = self.sim.metrics.tracks[aid]
-        track.net.update(sent=cmd.sent, received=cmd.received, dropped=cmd.dropped)
-        track.links = cmd.links
-        track.rejected = dict(cmd.rejected)
-        track.fixes = dict(cmd.fixes)
-        if isinstance(cmd.transport, dict):
-            track.transport = cmd.transport
         return None
+
+    def stats(self, aid: str, stats: messages.Stats) -> None:
+        """Put an agent's statistics in its track: its newest ``Stats`` is what ``result.json``
+        reports (a crashed agent's are at most a second of simulated time old)."""
+        track = self.sim.metrics.tracks[aid]
+        track.net.update(sent=stats.sent, received=stats.received, dropped=stats.dropped)
+        track.links = stats.links
+        track.rejected = dict(stats.rejected)
+        track.fixes = dict(stats.fixes)
+        if isinstance(stats.transport, dict):
+            track.transport = stats.transport
 
     def take(self, aid: str, cmd: messages.Command, k: int, got: set[str]) -> str | None:
         """Lockstep: accept a command only for tick ``k``, one per agent (the first plausible

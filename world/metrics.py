@@ -48,7 +48,7 @@ class AgentTrack:
     transport: dict[str, Any] | None = None  # realtime: the peer links in use, messages lost on the way
     crashed_at: int | None = None
     rejected: dict[str, int] = field(default_factory=dict)  # messages the agent refused, by reason
-    fixes: dict[str, int] = field(default_factory=dict)  # the agent's fix counters (Command.fixes)
+    fixes: dict[str, int] = field(default_factory=dict)  # the agent's fix counters (Stats.fixes)
     loc_lost_time: float = 0.0  # sim time the position estimate was off by more than LOC_TOLERANCE [s]
     false_done: bool = False  # declared itself done while truly farther than ARRIVE_RADIUS from the goal
     v_cmd: float | None = None  # last commanded speed [m/s]

@@ -12,6 +12,10 @@ and it is not waited for again until it answers in time; a crashed agent that co
 its config with a ``resume`` entry (tick, true pose, last sequence) and rejoins. Every such event
 is listed in ``result.json`` ``events`` with the tick and the wall-clock time it was observed.
 Commands that decode but are implausible (``world.guard``) are refused and counted by reason.
+Each agent's statistics arrive apart, in its ``Stats`` (about once per simulated second, and
+last just before it exits); the world keeps the newest per agent for ``result.json``, and on a
+clean end waits for every agent's final one. A crashed agent's numbers are those of its newest
+Stats, at most a second of simulated time old.
 This module does only the I/O: who is in which state is ``world.roster``, the command intake and
 the result's common part are ``world.lockstep`` (shared with the in-process runner), and the
 config reply is a ``comms.schema.AgentSetup`` and ``KnownMap``.
@@ -53,6 +57,7 @@ from world.roster import Event, Roster
 from world.scenario import Scenario, agent_config, scenario_to_dict
 from world.sim import CommandIn, Sim
 
+FINAL_STATS_WAIT = 2.0  # [s] wall, after the agents have left, for a final Stats still on its way
 MAX_QUEUED = 4096  # plausible commands buffered between ticks; past this (a flood) dropped, counted
 
 
@@ -74,6 +79,8 @@ class WorldRuntime:
         self._viewers_joined = threading.Event()
         self.rejected: dict[str, int] = {}
         self.intake = Intake(self.sim)  # commands accepted, per agent, and what each robot drives by
+        self._stats: dict[str, messages.Stats] = {}  # each agent's newest Stats (Zenoh threads)
+        self._stats_lock = threading.Lock()
         self.overruns = 0  # realtime: ticks whose own work outlasted the period
         self.events: list[dict[str, Any]] = []  # crashes, rejoins, stalls, in order
         self.guard = CommandGuard(
@@ -110,6 +117,32 @@ class WorldRuntime:
             self._cmds.put_nowait((aid, cmd))
         except queue.Full:
             self._count("queue-full")
+
+    def _on_stats(self, sample: zenoh.Sample) -> None:
+        """Keep an agent's newest plausible ``Stats`` (by tick; a rejoined process's are newer)."""
+        aid = Keys.last_chunk(str(sample.key_expr))
+        if aid not in self.intake.seqs:
+            self._count("unknown-agent")
+            return
+        try:
+            stats = messages.decode(sample.payload.to_bytes(), messages.Stats)
+        except messages.DecodeError as e:
+            self._count(e.reason)
+            return
+        reason = self.guard.check_stats(aid, stats)
+        if reason is not None:
+            self._count(reason)
+            return
+        with self._stats_lock:
+            old = self._stats.get(aid)
+            if old is None or stats.tick >= old.tick:
+                self._stats[aid] = stats
+
+    def _finals_missing(self) -> bool:
+        """Some agent that never crashed has not sent its final Stats yet (under the stats lock)."""
+        final = {a for a, s in self._stats.items() if s.final}
+        tracks = self.sim.metrics.tracks
+        return any(a not in final and tracks[a].crashed_at is None for a in self.ids)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         aid = Keys.last_chunk(str(sample.key_expr))
@@ -172,6 +205,7 @@ class WorldRuntime:
             z.declare_queryable(f"{keys.prefix}/config/*", self._on_config)
             z.declare_queryable(keys.scene, self._on_scene)
             z.declare_subscriber(keys.all_cmd, self._on_cmd)
+            z.declare_subscriber(keys.all_stats, self._on_stats)
             z.liveliness().declare_subscriber(keys.all_alive("agent"), self._on_alive, history=True)
             token = z.liveliness().declare_token(keys.alive("world", "main"))
             block = zenoh.CongestionControl.BLOCK
@@ -196,6 +230,9 @@ class WorldRuntime:
             state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
             if completed:  # stopped: the launcher is stopping everyone; write the result now
                 wait_gone(self.roster.anyone, self._alive_lock, 3.0)
+                # each agent puts its final Stats before it undeclares its token: in case the
+                # token's going overtook it, a little more for those
+                wait_gone(self._finals_missing, self._stats_lock, FINAL_STATS_WAIT)
             token.undeclare()
         except JoinTimeoutError:
             started = False
@@ -371,6 +408,9 @@ class WorldRuntime:
             return dict(sorted(self.rejected.items()))
 
     def result(self, completed: bool, wall_time: float) -> dict[str, Any]:
+        with self._stats_lock:
+            for aid, stats in self._stats.items():
+                self.intake.stats(aid, stats)
         return dataclasses.replace(
             run_result(self.sim),
             run=self.opts.run,
