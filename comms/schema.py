@@ -1,6 +1,7 @@
 """The contracts between the processes that are not messages of their own, typed: what the world
-tells an agent when it joins (:class:`AgentSetup`, :class:`KnownMap`, in the ``Config`` reply)
-and what a run leaves behind (:class:`RunResult`, ``result.json``).
+tells an agent when it joins (:class:`AgentSetup`, :class:`KnownMap`, in the ``Config`` reply),
+what the viewer draws (:class:`SceneGeometry`, in the ``Scene`` reply) and what a run leaves
+behind (:class:`RunResult`, ``result.json``).
 
 On the wire they stay what they were, plain msgpack maps inside a ``messages.Config`` (whose
 fields are free-form, so the viewer reads them as they are); each side converts at its boundary
@@ -100,6 +101,49 @@ class KnownMap:
             "bounds": list(self.bounds),
             "polygons": [[list(p) for p in poly] for poly in self.polygons],
             "circles": [list(c) for c in self.circles],
+        }
+
+
+@dataclass(frozen=True, slots=True)
+class ScenePolygon:
+    points: tuple[tuple[float, ...], ...]  # a ring of (x, y) [m]
+    mapped: bool  # in the agents' known map
+    name: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class SceneCircle:
+    center: tuple[float, ...]  # (x, y) [m]
+    radius: float  # [m]
+    mapped: bool  # in the agents' known map
+    name: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class SceneGeometry:
+    """Every static shape of a run, mapped or not (``messages.Scene.geometry``, from
+    ``world.maps.MapGeometry.to_dict``): what the viewer draws."""
+
+    bounds: tuple[float, ...]  # (xmin, ymin, xmax, ymax) [m]
+    polygons: tuple[ScenePolygon, ...] = ()
+    circles: tuple[SceneCircle, ...] = ()
+
+    @classmethod
+    def from_wire(cls, data: Mapping[str, Any]) -> SceneGeometry:
+        return messages.convert(data, cls)
+
+    def to_wire(self) -> dict[str, Any]:
+        """As ``MapGeometry.to_dict`` gives it: lists, every key present."""
+        return {
+            "bounds": list(self.bounds),
+            "polygons": [
+                {"points": [list(p) for p in s.points], "mapped": s.mapped, "name": s.name}
+                for s in self.polygons
+            ],
+            "circles": [
+                {"center": list(s.center), "radius": s.radius, "mapped": s.mapped, "name": s.name}
+                for s in self.circles
+            ],
         }
 
 

@@ -258,3 +258,21 @@ def test_run_result_keys_are_the_local_and_the_process_ones() -> None:
     assert RunResult.from_dict(full) == r and RunResult.from_dict(local).to_dict() == local
     with pytest.raises(m.DecodeError, match="extra-field"):
         RunResult.from_dict({**local, "ticks_per_second": 1.0})
+
+
+def test_scene_geometry_is_typed_without_changing_the_bytes() -> None:
+    """The world's Scene reply goes through SceneGeometry: for every built-in scenario the same
+    msgpack bytes as the map's own dict; a malformed shape is refused naming its field."""
+    from comms.schema import SceneGeometry
+    from world import maps
+    from world.scenario import builtin_names, load_scenario
+
+    for name in builtin_names():
+        g = maps.build(load_scenario(name)).to_dict()
+        typed = SceneGeometry.from_wire(g)
+        assert msgpack.packb(typed.to_wire(), use_bin_type=True) == msgpack.packb(g, use_bin_type=True), name
+    g = maps.build(load_scenario("t3")).to_dict()
+    assert g["polygons"], "t3 has walls"
+    g["polygons"][0]["mapped"] = "yes"
+    with pytest.raises(m.DecodeError, match=r"polygons.*mapped"):
+        SceneGeometry.from_wire(g)

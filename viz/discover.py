@@ -15,6 +15,7 @@ import zenoh
 
 from comms import messages
 from comms.keys import Keys, check_name
+from comms.schema import SceneGeometry
 from viz import scene as sc
 from viz.frames import Frame
 
@@ -40,8 +41,8 @@ def full_scene(z: zenoh.Session, keys: Keys) -> sc.Scene | None:
     if not isinstance(msg.geometry, dict) or not isinstance(msg.scenario, dict):
         return None
     try:
-        return sc.from_scene(msg.geometry, msg.scenario)
-    except (KeyError, TypeError, ValueError, IndexError):
+        return sc.from_scene(SceneGeometry.from_wire(msg.geometry), msg.scenario)
+    except (KeyError, TypeError, ValueError, IndexError):  # DecodeError is a ValueError
         return None
 
 

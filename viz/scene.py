@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from comms.schema import SceneGeometry
 from comms.shapes import Circle, Polygon
 
 # Tableau-like colours, one per agent in scenario order (RGB 0-255).
@@ -146,18 +147,13 @@ def map_from_known(known: Mapping[str, Any]) -> StaticMap:
     return StaticMap(_bounds(known["bounds"]), polygons, circles, complete=False)
 
 
-def map_from_geometry(geometry: Mapping[str, Any]) -> StaticMap:
-    """Every static shape: ``{"bounds": [...], "polygons": [{"points", "mapped", "name"}],
-    "circles": [{"center", "radius", "mapped", "name"}]}`` (the world's full scene reply)."""
-    polygons = tuple(
-        Polygon(tuple(_xy(p) for p in s["points"]), bool(s["mapped"]), str(s.get("name", "")))
-        for s in geometry.get("polygons", ())
-    )
-    circles = tuple(
-        Circle(_xy(s["center"]), float(s["radius"]), bool(s["mapped"]), str(s.get("name", "")))
-        for s in geometry.get("circles", ())
-    )
-    return StaticMap(_bounds(geometry["bounds"]), polygons, circles, complete=True)
+def map_from_geometry(geometry: Mapping[str, Any] | SceneGeometry) -> StaticMap:
+    """Every static shape (the world's full scene reply, ``comms.schema.SceneGeometry``; a plain
+    map is converted strictly, ``messages.DecodeError`` naming a bad field)."""
+    g = geometry if isinstance(geometry, SceneGeometry) else SceneGeometry.from_wire(geometry)
+    polygons = tuple(Polygon(tuple(_xy(p) for p in s.points), s.mapped, s.name) for s in g.polygons)
+    circles = tuple(Circle(_xy(s.center), s.radius, s.mapped, s.name) for s in g.circles)
+    return StaticMap(_bounds(g.bounds), polygons, circles, complete=True)
 
 
 def from_configs(configs: Sequence[tuple[Mapping[str, Any], Mapping[str, Any]]]) -> Scene:
@@ -168,7 +164,7 @@ def from_configs(configs: Sequence[tuple[Mapping[str, Any], Mapping[str, Any]]])
     return Scene(map_from_known(configs[0][1]), {a.id: a for a in agents})
 
 
-def from_scene(geometry: Mapping[str, Any], scenario: Mapping[str, Any]) -> Scene:
+def from_scene(geometry: Mapping[str, Any] | SceneGeometry, scenario: Mapping[str, Any]) -> Scene:
     """From the world's full scene: every static shape and the resolved scenario dict."""
     agents = [agent_info(spec, i) for i, spec in enumerate(scenario["agents"])]
     movers = {str(m["id"]): float(m.get("radius", DEFAULT_MOVER_RADIUS)) for m in scenario.get("movers", ())}

@@ -48,7 +48,7 @@ import zenoh
 from comms import messages, session
 from comms.keys import Keys
 from comms.osutil import write_atomic
-from comms.schema import AgentSetup, KnownMap, Resume, Transport
+from comms.schema import AgentSetup, KnownMap, Resume, SceneGeometry, Transport
 from world.guard import CommandGuard, limits
 from world.join import PREFIX, JoinTimeoutError, join_timeout, wait_for, wait_gone
 from world.lockstep import STOP, Intake, run_result
@@ -176,7 +176,8 @@ class WorldRuntime:
         query.reply(self.keys.config(aid), messages.encode(reply))
 
     def _on_scene(self, query: zenoh.Query) -> None:
-        scene = messages.Scene(geometry=self.sim.geometry.to_dict(), scenario=scenario_to_dict(self.scenario))
+        geometry = SceneGeometry.from_wire(self.sim.geometry.to_dict()).to_wire()  # checked, same bytes
+        scene = messages.Scene(geometry=geometry, scenario=scenario_to_dict(self.scenario))
         query.reply(self.keys.scene, messages.encode(scene))
 
     def _count(self, reason: str) -> None:
