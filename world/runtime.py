@@ -47,6 +47,7 @@ import zenoh
 
 from comms import messages, session
 from comms.keys import Keys
+from comms.messages import M
 from comms.osutil import write_atomic
 from comms.schema import AgentSetup, KnownMap, Resume, SceneGeometry, Transport
 from world.guard import CommandGuard, limits
@@ -98,41 +99,41 @@ class WorldRuntime:
 
     # -- callbacks (Zenoh threads)
 
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
-        """Decode and check here, in Zenoh's thread: a flood of garbage never fills the queue."""
+    def _accept(
+        self, sample: zenoh.Sample, kind: type[M], check: Callable[[str, M], str | None]
+    ) -> tuple[str, M] | None:
+        """An agent's message of ``kind``, decoded and checked here, in Zenoh's thread (a flood of
+        garbage never fills a queue); None for a refused one, its reason counted."""
         aid = Keys.last_chunk(str(sample.key_expr))
         if aid not in self.intake.seqs:
             self._count("unknown-agent")
-            return
+            return None
         try:
-            cmd = messages.decode(sample.payload.to_bytes(), messages.Command)
+            msg = messages.decode(sample.payload.to_bytes(), kind)
         except messages.DecodeError as e:
             self._count(e.reason)
-            return
-        reason = self.guard.check(aid, cmd)
+            return None
+        reason = check(aid, msg)
         if reason is not None:
             self._count(reason)
+            return None
+        return aid, msg
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        got = self._accept(sample, messages.Command, self.guard.check)
+        if got is None:
             return
         try:
-            self._cmds.put_nowait((aid, cmd))
+            self._cmds.put_nowait(got)
         except queue.Full:
             self._count("queue-full")
 
     def _on_stats(self, sample: zenoh.Sample) -> None:
         """Keep an agent's newest plausible ``Stats`` (by tick; a rejoined process's are newer)."""
-        aid = Keys.last_chunk(str(sample.key_expr))
-        if aid not in self.intake.seqs:
-            self._count("unknown-agent")
+        got = self._accept(sample, messages.Stats, self.guard.check_stats)
+        if got is None:
             return
-        try:
-            stats = messages.decode(sample.payload.to_bytes(), messages.Stats)
-        except messages.DecodeError as e:
-            self._count(e.reason)
-            return
-        reason = self.guard.check_stats(aid, stats)
-        if reason is not None:
-            self._count(reason)
-            return
+        aid, stats = got
         with self._stats_lock:
             old = self._stats.get(aid)
             if old is None or stats.tick >= old.tick:
