@@ -59,6 +59,16 @@ def test_world_names_the_agent_that_never_joined_in_one_line(tmp_path: Path) -> 
     assert "Traceback" not in (tmp_path / "a.log").read_text()
 
 
+def _watch(launch: launcher.Launch) -> launcher.RunOutcome:
+    """Start and watch ``launch`` to its end, then leave no process or file of it behind."""
+    try:
+        launch.start()
+        return launch.watch()
+    finally:
+        launch.kill_all()
+        launch.cleanup()
+
+
 class _WithoutAgentB(launcher.Launch):
     """The launcher as ``rasteirinho run`` uses it, except that agent b is never started."""
 
@@ -70,12 +80,7 @@ class _WithoutAgentB(launcher.Launch):
 def test_launcher_reports_the_missing_agent_in_one_line(tmp_path: Path) -> None:
     req = launcher.RunRequest(source="t3", out=tmp_path, join_timeout=4.0)
     launch = _WithoutAgentB(req, load_scenario("t3"))
-    try:
-        launch.start()
-        outcome = launch.watch()
-    finally:
-        launch.kill_all()
-        launch.cleanup()
+    outcome = _watch(launch)
     assert outcome.status == 1
     assert outcome.message == "agent b (of 2) never joined within 4 s (--join-timeout); the run did not start"
     assert "\n" not in outcome.message and "Traceback" not in (tmp_path / "world.log").read_text()
@@ -197,12 +202,7 @@ def test_launcher_stops_at_once_when_an_agent_dies_before_joining(tmp_path: Path
     """No wait for the join timeout (set long here): one line naming the agent and its last words."""
     req = launcher.RunRequest(source="t3", out=tmp_path, join_timeout=600.0)
     launch = _AgentBCrashes(req, load_scenario("t3"))
-    try:
-        launch.start()
-        outcome = launch.watch()
-    finally:
-        launch.kill_all()
-        launch.cleanup()
+    outcome = _watch(launch)
     assert outcome.status == 1
     assert outcome.message == "agent b exited with status 1 before joining: agent b: cannot start (simulated)"
     assert all(p.poll() is not None for p in outcome.processes)
