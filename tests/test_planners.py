@@ -338,6 +338,19 @@ def test_vff_90_side_is_always_the_robots_right_by_default() -> None:
         assert left == pytest.approx((-aux[0], -aux[1]))
 
 
+def test_vff_90_answers_a_point_or_an_agent_dead_ahead_only_with_obstacle_nearest() -> None:
+    p = (6.0, 3.0)  # in the open: the lab's walls are more than d_max away
+    g = (12.0, 3.0)
+    assert LAB.nearest(p)[0] > 2.7
+    for points, agents in (([(7.5, 3.0)], NO_AGENTS), (NO_POINTS, [(7.5, 3.0, 0.2)])):
+        plain = make_planner({"name": "vff-90"}).plan(view(p, g, points, agents))
+        assert plain.components["auxiliary"] == (0.0, 0.0)  # the map has nothing in range
+        near = make_planner({"name": "vff-90", "obstacle": "nearest"}).plan(view(p, g, points, agents))
+        assert near.components["auxiliary"] == pytest.approx((0.0, -1.0))  # ψ = 0: K_att, to the right
+        far = make_planner({"name": "vff-90", "obstacle": "nearest"}).plan(view(p, g, [(9.0, 3.0)]))
+        assert far.components["auxiliary"] == (0.0, 0.0)  # 3 m away: outside the danger zone
+
+
 def test_vff_90_towards_goal_side_is_the_goals_side_and_is_kept() -> None:
     planner = make_planner({"name": "vff-90", "side": "towards-goal", "release": 0.3})
     # under the protuberance (nearest point straight up), goal up and to the right

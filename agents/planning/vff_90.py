@@ -23,8 +23,13 @@ s = sign((q - p) × (g - p)), ties to the left, chosen when the force is inserte
 and a robot sliding along that boundary crosses it every other tick, which a margin such as
 0.3 m smooths over).
 
-The obstacle for F_90 is the nearest occupied cell of the known map; obstacle points and agents
-repel as in every variant (``forces``) but do not steer the side.
+``obstacle`` (default "map"): the obstacle F_90 answers is the nearest occupied cell of the known
+map; obstacle points and agents repel as in every variant (``forces``) but do not steer F_90.
+``obstacle = "nearest"`` (OUR OPTION, off by default): the nearest of the map cell, the obstacle
+points (the held camera point, shared points) and the other agents' rims, each within its own
+danger distance. The dissertation's eq. 5 replaces "a sum of repulsion forces" by "only a
+repulsion force and a force perpendicular", without saying which obstacles count; this reading
+lets a person or a robot dead ahead, which the map does not hold, turn the robot aside.
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from agents.planning.base import Plan, PlannerParams, PlannerView, Vec, make_plan, register
+from agents.planning.base import Plan, PlannerParams, PlannerView, Vec, danger, make_plan, register
 from agents.planning.forces import attraction, dynamic_terms, map_repulsion, unit
 
 
@@ -43,6 +48,7 @@ class Vff90(PlannerParams):
     sigma_deg: float = 30.0  # width of the Gaussian weighting of ψ [deg]
     side: Literal["right", "left", "towards-goal"] = "right"  # F_90's side (see above) [-]
     release: float = 0.0  # "towards-goal": the side is forgotten beyond d_max + release [m]
+    obstacle: Literal["map", "nearest"] = "map"  # what F_90 answers (see above) [-]
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -58,6 +64,10 @@ class Vff90(PlannerParams):
         att = attraction(p, g, self.k_att)
         rep, d, q, u = map_repulsion(view.map, p, self, horizon, view.heading)
         parts["attraction"], parts["repulsion"] = att, rep
+        if self.obstacle == "nearest":
+            d, q, u = _nearest(view, self, horizon, (d, q, u))
+            if u > 0.0 and d > 0:
+                rep = unit(p[0] - q[0], p[1] - q[1])  # only the direction is read below
         ux, uy = unit(g[0] - p[0], g[1] - p[1])
         if self.side != "towards-goal":
             if u > 0.0 and (ux != 0.0 or uy != 0.0):
@@ -85,6 +95,30 @@ class Vff90(PlannerParams):
         psi = math.atan2(abs(ox * uy - oy * ux), ox * ux + oy * uy)  # [rad], in [0, π]
         sigma = math.radians(self.sigma_deg)
         return math.exp(-psi * psi / (2 * sigma * sigma))
+
+
+def _nearest(
+    view: PlannerView, prm: PlannerParams, horizon: float, best: tuple[float, Vec, float]
+) -> tuple[float, Vec, float]:
+    """(d [m], nearest point [m], danger U) of the nearest obstacle of any kind in its danger zone,
+    starting from the map's ``best``."""
+    p = view.position
+    if best[2] == 0.0:
+        best = (math.inf, best[1], 0.0)
+    for x, y in view.points.tolist():
+        d = math.hypot(p[0] - x, p[1] - y)
+        if 0 < d < best[0] and d <= horizon:
+            u = danger(d, prm.d_min, prm.point_reach, prm.alpha)
+            if u > 0.0:
+                best = (d, (x, y), u)
+    for x, y, r in view.agents.tolist():
+        c = math.hypot(p[0] - x, p[1] - y)
+        d = c - r
+        if c > 0 and d < best[0] and d <= horizon:
+            u = danger(d, prm.d_min, prm.point_reach, prm.alpha)
+            if u > 0.0:
+                best = (max(d, 0.0), (x + r * (p[0] - x) / c, y + r * (p[1] - y) / c), u)
+    return best if best[2] > 0.0 else (math.inf, best[1], 0.0)
 
 
 def _kept_side(memory: object) -> int | None:
