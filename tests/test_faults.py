@@ -391,3 +391,25 @@ def test_malformed_config_reply_is_one_line_and_exit_1(tmp_path: Path) -> None:
         assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
         assert lines[0].startswith("rasteirinho agent a: the world's configuration"), lines[0]
         assert why in lines[0], lines[0]
+
+
+def test_a_killed_agent_keeps_its_newest_statistics(tmp_path: Path) -> None:
+    """Statistics travel apart from commands, about once per simulated second: an agent killed
+    for good is in result.json with the counters of its newest Stats, not with zeros."""
+    run = ManualRun(tmp_path, world_args=["--speed", "2", "--duration", "8"])
+    try:
+        run.wait_sim(3.0)
+        run.agents["a"].kill()
+        run.agents["a"].wait()
+        result = run.finish()
+        assert run.agents["b"].wait(10) == 0 and run.world.returncode == 0
+    finally:
+        run.close()
+    (crash,) = _events(result, "a", "crashed")
+    a, b = result["agents"]["a"]["net"], result["agents"]["b"]["net"]
+    print(f"\nkilled at tick {crash['tick']}: a's newest counters {a}; b's final {b}")
+    assert result["agents"]["a"]["crashed_at"] == crash["tick"]
+    # a publishes its pose every tick; its newest Stats is at most a simulated second (10 ticks) old
+    assert crash["tick"] - 10 - 2 <= a["sent"] <= crash["tick"] + 1
+    assert a["links"]["b"]["pose"]["received"] == a["received"] > 0  # what it heard from b, by link
+    assert b["links"]["a"]["pose"]["received"] >= a["sent"]  # b heard a until the kill, after a's Stats
