@@ -4,7 +4,9 @@ It asks the world for its configuration (a queryable), then per tick: waits for 
 waits until it has heard every peer message up to the watermarks the world sent (bounded,
 counted), passes them in sequence order through its receiver-side loss model, runs the pipeline,
 and publishes its peer messages, then its ``Command`` (which carries its own latest sequence
-number), then telemetry; about once per simulated second, at the tick it first reports done and
+number), then telemetry, only while someone subscribes to it (the publisher's Zenoh matching
+status, read every tick: a viewer that joins late gets telemetry from the tick its subscription
+reaches the agent on); about once per simulated second, at the tick it first reports done and
 just before it exits, its ``Stats`` too (its message counts, ledger and refusals, for the result).
 It exits when the world says the run is done (status 0) or when the world's liveliness token
 disappears (status 1, also while it waits for its configuration).
@@ -51,6 +53,8 @@ def _decode_peer(payload: bytes, topic: str) -> PeerMessage:
     if topic == "pose":
         return messages.decode(payload, messages.Pose)
     return messages.decode(payload, messages.Obstacle)
+
+
 SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
 MAX_PENDING = 1024  # buffered messages per peer (a flood before the first Sense)
 
@@ -437,6 +441,8 @@ class AgentRuntime:
             if sense.tick % every == 0 or (out.done and not done):
                 publish_stats(False)
             done = done or out.done
+            if not session.has_subscribers(tele_pub):  # no viewer or recorder: build nothing
+                continue
             data = pipeline.telemetry(out, state)
             data["rejected"] = self.rejected
             links = compact(receiver.ledger)

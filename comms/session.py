@@ -145,6 +145,14 @@ def links(z: zenoh.Session) -> list[dict[str, Any]]:
     return out
 
 
+def has_subscribers(pub: zenoh.Publisher) -> bool:
+    """Whether anyone subscribes to what ``pub`` publishes now: Zenoh's matching status, kept
+    by the session from the subscriptions the router tells it of (no round trip; under 1 us).
+    eclipse-zenoh 1.x's stub types it as a bool, its runtime returns a ``MatchingStatus``."""
+    status: object = pub.matching_status
+    return bool(getattr(status, "matching", status))
+
+
 def open_client_session(
     connect: str, config_file: str | None = None, access: str | None = None, timeout: float | None = None
 ) -> zenoh.Session:
