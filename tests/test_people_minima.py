@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 from experiments.local import run_local
-from world.generate import KINDS, draw, scenario_dict, to_toml
+from experiments.stats import fisher
+from world.generate import D_MAX, KINDS, ROOM, draw, scenario_dict, to_toml
 from world.scenario import load_scenario, parse_toml, scenario_from_dict
 
 MEMBERS = range(1, 11)
@@ -38,8 +39,49 @@ def test_generated_minima_are_seeded_valid_and_put_the_goal_behind() -> None:
     assert min(gaps) < 0.4 < max(gaps)  # narrower and wider than the robot
 
 
-def test_classic_vff_is_trapped_in_a_u() -> None:
-    s = scenario_from_dict(scenario_dict("u-trap", 1, "vff", duration=120.0))
-    a = run_local(s).result["agents"]["a"]
-    assert not a["arrived"] and a["stalled"] and a["collisions"] == 0
-    assert math.dist(a["final_pose"][:2], s.agents[0].goal) > 1.0
+def _distance(p: tuple[float, float], polygon: tuple[tuple[float, float], ...]) -> float:
+    """From p to the polygon's edges [m] (p is outside every wall here)."""
+    best = math.inf
+    for a, b in zip(polygon, polygon[1:] + polygon[:1], strict=True):
+        ab, ap = (b[0] - a[0], b[1] - a[1]), (p[0] - a[0], p[1] - a[1])
+        t = max(0.0, min(1.0, (ap[0] * ab[0] + ap[1] * ab[1]) / (ab[0] ** 2 + ab[1] ** 2)))
+        best = min(best, math.dist(p, (a[0] + t * ab[0], a[1] + t * ab[1])))
+    return best
+
+
+def test_generated_goals_lie_outside_every_danger_zone_and_the_room_leaves_a_way_round() -> None:
+    """With α = 0 and K_rep > K_att no planner reaches a goal inside d_max of an obstacle, and a
+    room wall within 2 d_max of a U or a corner is a second trap on the way round it."""
+    for kind in KINDS:
+        for seed in range(1, 51):
+            g = draw(kind, seed)
+            assert min(_distance(g.goal, w) for w in g.walls) > D_MAX
+            assert min(g.goal[0], ROOM[0] - g.goal[0], g.goal[1], ROOM[1] - g.goal[1]) > D_MAX
+            if kind != "gap-wall":  # that wall spans the room: its gap is the only way
+                xs = [x for w in g.walls for x, _ in w]
+                ys = [y for w in g.walls for _, y in w]
+                room_gap = min(min(xs), ROOM[0] - max(xs), min(ys), ROOM[1] - max(ys))
+                assert room_gap >= 2 * D_MAX + 1.0, (kind, seed, room_gap)
+
+
+def test_the_auxiliary_point_gets_out_of_u_traps_where_classic_and_centre_of_mass_vff_stay() -> None:
+    """The dissertation: classic VFF is trapped; centre of mass + auxiliary point "should make the
+    robot be able to exit most of the local minima". Reduced family (20 U-traps, 300 s); the
+    full 50 are in docs/fidelity/minima."""
+    arrived: dict[str, list[bool]] = {}
+    for planner in ("vff", "vff-com", "vff-com-aux"):
+        outcomes = []
+        for seed in range(1, 21):
+            a = run_local(scenario_from_dict(scenario_dict("u-trap", seed, planner, 300.0))).result["agents"][
+                "a"
+            ]
+            assert a["collisions"] == 0
+            outcomes.append(bool(a["arrived"]))
+        arrived[planner] = outcomes
+    rate = {k: sum(v) / len(v) for k, v in arrived.items()}
+    print(f"\nU-traps arrived: {rate}")
+    assert rate["vff-com-aux"] > 0.5 > rate["vff"] and rate["vff-com"] < 0.5  # most escape / most stay
+    aux = arrived["vff-com-aux"]
+    for control in ("vff", "vff-com"):
+        c = arrived[control]
+        assert fisher(sum(aux), len(aux), sum(c), len(c)).p < 0.01

@@ -3,18 +3,26 @@
 Potential-field planners stop where attraction and repulsion cancel (Koren & Borenstein,
 "Potential field methods and their inherent limitations for mobile robot navigation", ICRA
 1991). Each kind below puts the goal behind such a place, with the geometry drawn from the seed
-(``numpy.random.default_rng((seed, STREAM))``), on an empty walled 14 m x 10 m room; every
-obstacle is mapped (in the known map) so every planner sees it:
+(``numpy.random.default_rng((seed, STREAM))``), in the middle of an empty walled 18 m x 18 m
+room; every obstacle is mapped (in the known map) so every planner sees it:
 
 - ``u-trap``: a U open towards the robot, inner width 1.0-2.5 m, depth 0.8-2.0 m, its axis
-  turned by -30..30 deg from the start-goal line; the goal 2 m behind its base.
+  turned by -30..30 deg from the start-goal line; the robot starts 1.5 m in front of its mouth.
 - ``gap-wall``: a wall across the room with one gap 0.2-1.0 m wide (the robot is 0.4 m across:
-  narrower or wider than it), 0-1 m off the start-goal line; the goal 2 m behind the wall.
-- ``corner``: two walls meeting in a concave corner of 60-120 deg that faces the robot; the
-  goal 2 m behind the corner.
+  narrower or wider than it), 0-1 m off the start-goal line; the robot starts 2.5 m in front.
+- ``corner``: two 2 m walls meeting in a concave corner of 60-120 deg that faces the robot; the
+  robot starts 2.5 m in front of the corner.
 
-The robot starts 2.5 m in front of the obstacle. A member of a family is (KIND, seed);
-``experiments.minima`` runs a family in-process for each planner and tabulates the outcomes.
+The goal is GOAL_BEHIND = d_max + 0.5 m behind the obstacle's base (the U's base, the wall, the
+corner's tip), and the room's walls are at least 2 d_max + 1 m from the U and the corner, so only
+the trap is in the way. Both matter with the planners' table gains (α = 0, K_rep = 2 > K_att = 1:
+inside d_max an obstacle pushes with twice the goal's pull): a goal inside an obstacle's danger
+zone can be reached by no planner, and a room wall within 2 d_max of the obstacle makes the way
+round it a second trap. The first version of this generator had both (goal 2 m behind, room
+14 m x 10 m); docs/fidelity.md gives its numbers.
+
+A member of a family is (KIND, seed); ``experiments.minima`` runs a family in-process for each
+planner and tabulates the outcomes.
 """
 
 from __future__ import annotations
@@ -28,9 +36,11 @@ import numpy as np
 
 KINDS = ("u-trap", "gap-wall", "corner")
 STREAM = 0x6E4  # keeps these draws apart from every other seeded stream
-ROOM = (14.0, 10.0)  # [m]
+ROOM = (18.0, 18.0)  # [m]
 THICK = 0.1  # wall thickness [m]
-PLANNER = {"name": "vff", "k_rep": 2.0, "k_att": 1.0, "alpha": 0.0, "d_max": 2.7, "d_min": 0.0}
+D_MAX = 2.7  # the planners' danger distance (Table 1) [m]
+PLANNER = {"name": "vff", "k_rep": 2.0, "k_att": 1.0, "alpha": 0.0, "d_max": D_MAX, "d_min": 0.0}
+GOAL_BEHIND = D_MAX + 0.5  # [m] the goal outside the obstacle's danger zone
 
 
 @dataclass(frozen=True)
@@ -66,9 +76,9 @@ def draw(kind: str, seed: int) -> Geometry:
     if kind not in KINDS:
         raise ValueError(f"unknown kind {kind!r}; use one of {', '.join(KINDS)}")
     rng = np.random.default_rng((seed, STREAM, KINDS.index(kind)))
-    cx, cy = 7.0, 5.0  # the obstacle's base [m]; the robot comes from -x
+    cx, cy = ROOM[0] / 2, ROOM[1] / 2  # the obstacle's base [m]; the robot comes from -x
     start = (cx - 2.5, cy, 0.0)
-    goal = (cx + 2.0, cy)
+    goal = (cx + GOAL_BEHIND, cy)
     if kind == "u-trap":
         width, depth, angle = rng.uniform(1.0, 2.5), rng.uniform(0.8, 2.0), rng.uniform(-30.0, 30.0)
         h = width / 2 + THICK / 2
