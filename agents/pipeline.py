@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
@@ -20,6 +19,7 @@ from agents.perception import Detection, PerceptionState, perceive
 from agents.planning import Plan, PlannerView
 from agents.smoothing import smooth_force
 from comms import messages
+from comms.schema import TelemetryData
 
 
 @dataclass(frozen=True)
@@ -244,18 +244,30 @@ def fix_counts(state: AgentState) -> dict[str, int]:
     return {"accepted": e.fixes_accepted, "rejected": e.fixes_rejected, "recovered": e.recoveries}
 
 
-def telemetry(out: Outputs, state: AgentState) -> dict[str, Any]:
-    """The per-tick telemetry payload (``messages.Telemetry.data``)."""
-    data: dict[str, Any] = {
-        "est": list(out.est),
-        "cmd": [out.v, out.w],
-        "V": out.lyapunov,
-        "done": out.done,
-        "held": [out.detection.x, out.detection.y] if out.detection else None,
-        "peers": {k: [p.x, p.y] for k, p in state.peers.items()},
-    }
-    if out.plan is not None:
-        data["forces"] = {k: list(v) for k, v in out.plan.components.items()}
-        data["force"] = list(out.plan.force)
-        data["subgoal"] = list(out.plan.subgoal)
-    return data
+def telemetry(
+    out: Outputs,
+    state: AgentState,
+    *,
+    sent: int,
+    links: dict[str, tuple[int, ...]],
+    rejected: dict[str, int],
+    depth: bytes,
+) -> TelemetryData:
+    """The per-tick telemetry payload (``messages.Telemetry.data``), with the counts the
+    receiving side keeps (``sent``, ``links``, ``rejected``) and the raw ``depth`` for the viewer."""
+    plan = out.plan
+    return TelemetryData(
+        est=tuple(out.est),
+        cmd=(out.v, out.w),
+        V=out.lyapunov,
+        done=out.done,
+        peers={k: (p.x, p.y) for k, p in state.peers.items()},
+        sent=sent,
+        links=links,
+        rejected=rejected,
+        depth=depth,
+        held=(out.detection.x, out.detection.y) if out.detection else None,
+        forces={k: tuple(v) for k, v in plan.components.items()} if plan is not None else None,
+        force=tuple(plan.force) if plan is not None else None,
+        subgoal=tuple(plan.subgoal) if plan is not None else None,
+    )

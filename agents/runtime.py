@@ -443,11 +443,12 @@ class AgentRuntime:
             done = done or out.done
             if not session.has_subscribers(tele_pub):  # no viewer or recorder: build nothing
                 continue
-            data = pipeline.telemetry(out, state)
-            data["rejected"] = self.rejected
-            links = compact(receiver.ledger)
-            data.update(sent=receiver.sent, links=links, depth=sense.depth)  # for the viewer
-            tele_pub.put(messages.encode(messages.Telemetry(config.id, sense.tick, sense.t, data)))
+            data = pipeline.telemetry(
+                out, state, sent=receiver.sent, links=compact(receiver.ledger), rejected=self.rejected,
+                depth=sense.depth,
+            )  # fmt: skip
+            tele = messages.Telemetry(config.id, sense.tick, sense.t, data.to_wire())
+            tele_pub.put(messages.encode(tele))
         return 1
 
     @property

@@ -135,7 +135,7 @@ class Telemetry:
     agent: str
     tick: int
     t: float  # [s]
-    data: Json  # estimate, forces, sub-goal, held point, V, ledger counts (see agents.runtime)
+    data: Json  # a comms.schema.TelemetryData as a map (to_wire; the viewer checks it with from_wire)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,13 +1,13 @@
 """The contracts between the processes that are not messages of their own, typed: what the world
 tells an agent when it joins (:class:`AgentSetup`, :class:`KnownMap`, in the ``Config`` reply),
-what the viewer draws (:class:`SceneGeometry`, in the ``Scene`` reply) and what a run leaves
-behind (:class:`RunResult`, ``result.json``).
+what the viewer draws (:class:`SceneGeometry`, in the ``Scene`` reply; :class:`TelemetryData`,
+in every ``Telemetry``) and what a run leaves behind (:class:`RunResult`, ``result.json``).
 
-On the wire they stay what they were, plain msgpack maps inside a ``messages.Config`` (whose
-fields are free-form, so the viewer reads them as they are); each side converts at its boundary
-with ``to_wire`` and ``from_wire``, which checks strictly with the messages' own codec
-(``messages.convert``): a missing, extra or mistyped field is a ``messages.DecodeError`` that
-names it.
+On the wire they stay what they were, plain msgpack maps inside a ``messages.Config`` or
+``Telemetry`` (whose fields are free-form, so the viewer reads them as they are); each side
+converts at its boundary with ``to_wire`` and ``from_wire``, which checks strictly with the
+messages' own codec (``messages.convert``): a missing, extra or mistyped field is a
+``messages.DecodeError`` that names it.
 """
 
 from __future__ import annotations
@@ -145,6 +145,35 @@ class SceneGeometry:
                 for s in self.circles
             ],
         }
+
+
+@dataclass(frozen=True, slots=True)
+class TelemetryData:
+    """What an agent thinks and plans at one tick (``messages.Telemetry.data``), built by
+    ``agents.pipeline.telemetry`` and drawn by the viewer (``viz.telemetry``), which checks it
+    with :meth:`from_wire` as it arrives. ``held``, ``forces``, ``force`` and ``subgoal`` are
+    left out on the wire when there are none."""
+
+    est: tuple[float, ...]  # estimated pose (x, y, heading) [m, m, rad]
+    cmd: tuple[float, ...]  # the command (v, w) [m/s, rad/s]
+    V: float  # the controller's Lyapunov function [-]
+    done: bool  # converged on the final goal
+    peers: dict[str, tuple[float, ...]]  # peer id -> where it is believed to be (x, y) [m]
+    sent: int  # net messages published so far
+    links: dict[str, tuple[int, ...]]  # "<sender>/<topic>" -> ledger counts (comms.loss.compact)
+    rejected: dict[str, int]  # refusals so far by reason (agents.guard)
+    depth: bytes  # the camera's columns this tick, float32 LE [m]
+    held: tuple[float, ...] | None = None  # the held obstacle point (x, y) [m]
+    forces: dict[str, tuple[float, ...]] | None = None  # the planner's components [-]
+    force: tuple[float, ...] | None = None  # their resultant [-]
+    subgoal: tuple[float, ...] | None = None  # the point steered for (x, y) [m]
+
+    @classmethod
+    def from_wire(cls, data: Mapping[str, Any]) -> TelemetryData:
+        return messages.convert(data, cls)
+
+    def to_wire(self) -> dict[str, Any]:
+        return _to_wire(self)
 
 
 @dataclass(frozen=True, slots=True)

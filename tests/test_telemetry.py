@@ -1,6 +1,6 @@
 """Telemetry costs nothing without a viewer: an agent builds and publishes it only while someone
 subscribes (its publisher's Zenoh matching status), and a viewer that subscribes mid-run gets it
-from then on, every tick."""
+from then on, every tick. Its payload is typed (``comms.schema.TelemetryData``) and checked."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 from harness import ManualRun, TruthLog
 
@@ -17,7 +18,7 @@ from agents.receiver import Receiver
 from agents.runtime import AgentOptions, AgentRuntime, Inbox
 from comms import messages
 from comms.keys import Keys
-from comms.schema import AgentSetup, KnownMap
+from comms.schema import AgentSetup, KnownMap, TelemetryData
 from world.scenario import agent_config, load_scenario
 from world.sim import CommandIn, Sim
 
@@ -66,6 +67,28 @@ def test_telemetry_is_built_only_while_someone_subscribes() -> None:
     assert len(cmd.puts) == 8
     heard = [messages.decode(p, messages.Telemetry) for p in tele.puts]
     assert [m.tick for m in heard] == [5, 6, 7]  # none before anyone listened, then every tick
+    for m in heard:  # what the agent builds passes the viewer's check
+        data = TelemetryData.from_wire(m.data)
+        assert data.peers.keys() <= {"b"} and data.links.keys() <= {"b/pose", "b/obstacle"}
+        assert len(data.depth) == 4 * len(config.angles) and data.subgoal is not None
+
+
+def test_telemetry_data_is_checked_strictly() -> None:
+    good = TelemetryData(
+        est=(1.0, 2.0, 0.5), cmd=(0.1, 0.0), V=3.0, done=False, peers={"b": (4.0, 5.0)}, sent=7,
+        links={"b/pose": (7, 7, 0, 0, 0, 0)}, rejected={}, depth=b"\0" * 8,
+    ).to_wire()  # fmt: skip
+    assert "held" not in good and "forces" not in good  # none: left out on the wire
+    assert TelemetryData.from_wire(good).sent == 7
+    for bad, reason, field in [
+        ({**good, "V": "high"}, "bad-type", "V"),
+        ({**good, "est": [1.0, float("nan"), 0.0]}, "non-finite", "est"),
+        ({**good, "ledger": {}}, "extra-field", "ledger"),
+        ({k: v for k, v in good.items() if k != "links"}, "missing-field", "links"),
+    ]:
+        with pytest.raises(messages.DecodeError) as e:
+            TelemetryData.from_wire(bad)
+        assert e.value.reason == reason and field in str(e.value)
 
 
 def test_a_viewer_subscribing_mid_run_gets_every_tick_from_then_on(tmp_path: Path) -> None:

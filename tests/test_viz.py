@@ -21,6 +21,7 @@ from support import CliRun, cli, rasteirinho
 
 from comms import messages, session
 from comms.keys import Keys
+from comms.schema import TelemetryData
 from viz import chromium, rrd
 from viz import scene as sc
 from viz.frames import Frame, FrameQueue
@@ -51,20 +52,21 @@ def _truth(k: int, collide: bool = False) -> messages.Truth:
 def _telemetry(aid: str, k: int) -> messages.Telemetry:
     x = 1.0 + 0.1 * k if aid == "a" else 9.0 - 0.1 * k
     peer = "b" if aid == "a" else "a"
-    data = {
-        "est": [x + 0.01, 1.0, 0.0],
-        "cmd": [0.1, 0.0],
-        "V": 10.0 - 0.1 * k,
-        "done": False,
-        "held": [5.0, 3.0] if k % 2 else None,
-        "peers": {peer: [5.0, 1.0]},
-        "forces": {"attraction": [1.0, 0.0], "repulsion": [-0.2, 0.1]},
-        "force": [0.8, 0.1],
-        "subgoal": [9.0, 1.0],
-        "depth": messages.pack_f32(np.full(64, 2.0)),
-        "sent": k,
-        "ledger": {peer: {"pose": {"received": k, "delivered": k - k // 3, "dropped": k // 3}}},
-    }
+    data = TelemetryData(
+        est=(x + 0.01, 1.0, 0.0),
+        cmd=(0.1, 0.0),
+        V=10.0 - 0.1 * k,
+        done=False,
+        held=(5.0, 3.0) if k % 2 else None,
+        peers={peer: (5.0, 1.0)},
+        forces={"attraction": (1.0, 0.0), "repulsion": (-0.2, 0.1)},
+        force=(0.8, 0.1),
+        subgoal=(9.0, 1.0),
+        depth=messages.pack_f32(np.full(64, 2.0)),
+        sent=k,
+        links={f"{peer}/pose": (k, k - k // 3, k // 3, 0, 0, 0)},
+        rejected={},
+    ).to_wire()
     return messages.Telemetry(aid, k, 0.1 * k, data)
 
 

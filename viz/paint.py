@@ -24,6 +24,7 @@ from collections.abc import Iterable
 import rerun as rr
 
 from comms import messages
+from comms.schema import TelemetryData
 from viz.blueprint import default_blueprint
 from viz.scene import Scene
 from viz.static import Styles, log_static
@@ -57,6 +58,7 @@ class Painter:
                     self.unknown.update(a for a in m.poses if a not in agents)
                 else:
                     t = messages.decode(payload, messages.Telemetry)
+                    TelemetryData.from_wire(t.data)  # checked as the agent built it; drawn as sent
                     if t.agent in agents:
                         tele.setdefault(t.agent, {})[t.tick] = t
                     else:
