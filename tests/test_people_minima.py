@@ -85,3 +85,22 @@ def test_the_auxiliary_point_gets_out_of_u_traps_where_classic_and_centre_of_mas
     for control in ("vff", "vff-com"):
         c = arrived[control]
         assert fisher(sum(aux), len(aux), sum(c), len(c)).p < 0.01
+
+
+def test_variable_weights_get_the_auxiliary_point_out_of_concave_corners() -> None:
+    """The dissertation: "by using variable weight there is less likelihood that the agent will
+    find a local minimum". Reduced family (10 corners, 300 s); the full 50 in docs/fidelity/minima."""
+    arrived: dict[str, list[bool]] = {}
+    for weights in ("unit", "variable"):
+        outcomes = []
+        for seed in range(1, 11):
+            tree = scenario_dict("corner", seed, "vff-com-aux", 300.0)
+            tree["agent_defaults"]["planner"]["weights"] = weights
+            a = run_local(scenario_from_dict(tree)).result["agents"]["a"]
+            assert a["collisions"] == 0
+            outcomes.append(bool(a["arrived"]))
+        arrived[weights] = outcomes
+    unit, variable = sum(arrived["unit"]), sum(arrived["variable"])
+    print(f"\ncorners arrived: unit weights {unit}/10, variable {variable}/10")
+    assert variable >= 8 and unit <= 2
+    assert fisher(variable, 10, unit, 10).p < 0.01
