@@ -92,7 +92,7 @@ class Inbox:
         self.me = me
         self.guard = guard
         self._cond = threading.Condition()
-        self._pending: dict[str, dict[int, tuple[str, PeerMessage]]] = {p: {} for p in peers}
+        self._pending: dict[str, dict[int, tuple[str, PeerMessage]]] = {p: {} for p in sorted(peers)}
         self._upto = dict.fromkeys(peers, -1)  # highest seq with every seq below it heard or given up
         self._seen = dict.fromkeys(peers, -1)  # highest seq accepted
         self._given_up = dict.fromkeys(peers, 0)  # seqs below a drain's watermark never heard
@@ -171,10 +171,9 @@ class Inbox:
         one lost message costs one timeout, not one per tick."""
         out: list[tuple[str, str, PeerMessage]] = []
         with self._cond:
-            for sender in sorted(self._pending):
+            for sender, buf in self._pending.items():  # in sender order (sorted at __init__)
                 wm = watermarks.get(sender, -1)
-                buf = self._pending[sender]
-                taken = sorted(s for s in buf if s <= wm)
+                taken = sorted(s for s in buf if s <= wm) if buf else []
                 for seq in taken:
                     topic, msg = buf.pop(seq)
                     out.append((sender, topic, msg))

@@ -308,6 +308,8 @@ class _Schema:
     fields: tuple[str, ...]
     checks: tuple[Check, ...]
     required: frozenset[str]
+    names: frozenset[str] = frozenset()  # every field
+    pairs: tuple[tuple[str, Check], ...] = ()  # (field, its check), in field order
 
 
 def _schema(cls: type) -> _Schema:
@@ -316,7 +318,9 @@ def _schema(cls: type) -> _Schema:
     required = frozenset(
         f.name for f in fs if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     )
-    return _Schema(cls, tuple(f.name for f in fs), tuple(_checker(hints[f.name]) for f in fs), required)
+    names = tuple(f.name for f in fs)
+    checks = tuple(_checker(hints[f.name]) for f in fs)
+    return _Schema(cls, names, checks, required, frozenset(names), tuple(zip(names, checks, strict=True)))
 
 
 @functools.cache
@@ -386,7 +390,9 @@ def decode(payload: bytes, expect: type[M] | None = None) -> M:
         raise DecodeError("wrong-kind", f"expected {expect.KIND}, got {kind}")
     if version != schema.cls.VERSION or type(version) is not int:
         raise DecodeError("bad-version", f"{kind} version {version!r}, expected {schema.cls.VERSION}")
-    extra = body.keys() - set(schema.fields)
+    if body.keys() == schema.names:  # the common case, every field and nothing else: in order
+        return schema.cls(*[chk(body[n], n) for n, chk in schema.pairs])
+    extra = body.keys() - schema.names
     if extra:
         raise DecodeError("extra-field", f"{kind}: unexpected {sorted(extra)[:3]}")
     missing = schema.required - body.keys()
