@@ -16,7 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.status import INTERRUPTED, bad_input
+from experiments.status import INTERRUPTED, bad_input, caused_by_interrupt
 
 
 def _speed(text: str) -> float:
@@ -430,30 +430,6 @@ def _remote(args: argparse.Namespace) -> int:
     return main(args)
 
 
-_signalled: list[int] = []  # the signals that reached the start-up handler
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    _signalled.append(signum)
-    raise KeyboardInterrupt
-
-
-def _caused_by_interrupt(error: BaseException) -> bool:
-    """Whether ``error`` is, or was raised while handling, a KeyboardInterrupt.
-
-    A signal in the middle of an import can come out as another exception: numpy turns the
-    KeyboardInterrupt raised inside its C import of ``datetime`` into an ImportError.
-    """
-    seen: set[int] = set()
-    e: BaseException | None = error
-    while e is not None and id(e) not in seen:
-        if isinstance(e, KeyboardInterrupt):
-            return True
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
-    return False
-
-
 def cmd_view(args: argparse.Namespace) -> int:
     """The viewer is viz's business (the only package that imports rerun): run it as a process."""
     import subprocess
@@ -471,8 +447,13 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     # SIGINT/SIGTERM before a command installs its own handling (during start-up) interrupt too
-    _signalled.clear()
-    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signalled: list[int] = []  # the signals that reached the start-up handler
+
+    def interrupt(signum: int, frame: object) -> None:
+        signalled.append(signum)
+        raise KeyboardInterrupt
+
+    previous = {sig: signal.signal(sig, interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
     handlers = {
         "run": cmd_run,
         "scenarios": cmd_scenarios,
@@ -489,7 +470,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser(process=bool(words) and words[0] in PROCESS_COMMANDS).parse_args(words)
         return handlers[args.command](args)
     except BaseException as e:
-        if not (isinstance(e, Exception | KeyboardInterrupt) and (_signalled or _caused_by_interrupt(e))):
+        if not (isinstance(e, Exception | KeyboardInterrupt) and (signalled or caused_by_interrupt(e))):
             raise  # SystemExit (argparse's status), or a real failure
         print("rasteirinho: interrupted", file=sys.stderr)
         return INTERRUPTED
