@@ -11,8 +11,9 @@ just before it exits, its ``Stats`` too (its message counts, ledger and refusals
 It exits when the world says the run is done (status 0) or when the world's liveliness token
 disappears (status 1, also while it waits for its configuration).
 
-Everything heard is decoded strictly and checked for plausibility (``agents.guard``) in the Zenoh
-callbacks; refusals are counted by reason and reported in its ``Stats`` and in telemetry.
+Everything heard is decoded strictly and checked for plausibility (``agents.guard``): a Sense in
+its Zenoh callback, peer messages in the main thread as it pumps their queue (``Inbox``); refusals
+are counted by reason and reported in its ``Stats`` and in telemetry.
 After a stall (SIGSTOP, then SIGCONT) the queued Senses are all valid and in order, and only the
 newest is acted on.
 
@@ -57,6 +58,8 @@ def _decode_peer(payload: bytes, topic: str) -> PeerMessage:
 
 SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
 MAX_PENDING = 1024  # buffered messages per peer (a flood before the first Sense)
+NET_QUEUE = 1 << 16  # peer samples Zenoh may hold for the agent between two pumps
+POLL = 0.0002  # [s] between pumps while a watermark waits for a message still on its way
 
 
 class ConfigUnavailableError(RuntimeError):
@@ -81,6 +84,13 @@ class AgentOptions:
 class Inbox:
     """Peer messages heard on ``net/*``, buffered per sender until their tick comes.
 
+    The agent's subscriber is a Zenoh FIFO channel (``attach``), which the agent's main thread
+    pumps (``pump``, in ``wait`` and ``heard``), not a Python callback: a peer's message then
+    costs no thread of ours a wake-up and no hand-over of the GIL while the pipeline runs, and
+    in lockstep every message a Sense's watermarks name is already queued when that Sense comes
+    (the world sends the Sense after the commands, which each peer sent after its messages, and
+    one link to the agent carries both in order), so ``wait`` polls only for a late one.
+
     A message is refused (counted by reason) when it does not decode, names another sender than
     its key, is implausible (``guard``), repeats a sequence number already heard, or runs more
     than ``SEQ_SLACK`` past the sender's contiguous run (a peer's messages arrive in order over
@@ -99,6 +109,20 @@ class Inbox:
         self._floor = dict.fromkeys(peers, -1)  # realtime: a peer's sequence per the world (bound)
         self._started = False  # a first Sense has set where the peers' sequences stand
         self.rejections = Rejections()
+        self._subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
+        self._source: zenoh.Handler[zenoh.Sample] | None = None
+
+    def attach(self, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]) -> None:
+        """Take peer samples from ``subscriber``'s FIFO channel at each ``pump``."""
+        self._subscriber, self._source = subscriber, subscriber.handler
+
+    def pump(self) -> None:
+        """Hear every sample queued in the attached source (none attached: nothing to do)."""
+        source = self._source
+        if source is None:
+            return
+        while (sample := source.try_recv()) is not None:
+            self.on_sample(sample)
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -162,8 +186,18 @@ class Inbox:
         def ready() -> bool:
             return all(self._upto.get(p, -1) >= w for p, w in watermarks.items() if p in self._upto)
 
-        with self._cond:
-            return self._cond.wait_for(ready, timeout)
+        if self._source is None:  # fed by on_sample from elsewhere
+            with self._cond:
+                return self._cond.wait_for(ready, timeout)
+        deadline = time.monotonic() + timeout
+        while True:
+            self.pump()
+            with self._cond:
+                if ready():
+                    return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(POLL)
 
     def drain(self, watermarks: dict[str, int]) -> list[tuple[str, str, PeerMessage]]:
         """Take every buffered message with seq <= its sender's watermark, in (sender, seq) order.
@@ -195,6 +229,7 @@ class Inbox:
 
     def heard(self) -> dict[str, int]:
         """The highest sequence accepted from each peer (realtime: drain up to here)."""
+        self.pump()
         with self._cond:
             return dict(self._seen)
 
@@ -335,7 +370,7 @@ class AgentRuntime:
         None when stopped while that session was connecting."""
         keys = self.keys
         if self.net_endpoint is None:
-            z.declare_subscriber(keys.all_net, inbox.on_sample)
+            inbox.attach(z.declare_subscriber(keys.all_net, zenoh.handlers.FifoChannel(NET_QUEUE)))
             block = zenoh.CongestionControl.BLOCK
             return {
                 t: z.declare_publisher(keys.net(t, self.opts.id), congestion_control=block) for t in TOPICS
@@ -358,7 +393,7 @@ class AgentRuntime:
             {"dst": str(link.get("dst")), "reliability": str(link.get("reliability"))}
             for link in session.links(net)
         ]
-        net.declare_subscriber(keys.all_net, inbox.on_sample)
+        inbox.attach(net.declare_subscriber(keys.all_net, zenoh.handlers.FifoChannel(NET_QUEUE)))
         return {
             t: net.declare_publisher(
                 keys.net(t, self.opts.id),
@@ -386,6 +421,7 @@ class AgentRuntime:
         def publish_stats(final: bool) -> None:
             if self._last is None:
                 return  # never acted on a Sense: nothing to report
+            inbox.pump()  # what has come since the tick's wait is counted too
             tick, state = self._last
             transport = {"links": self.net_links, "lost": inbox.gaps()} if realtime else None
             stats_pub.put(messages.encode(receiver.stats(tick, state, final, self.rejected, transport)))
@@ -414,6 +450,7 @@ class AgentRuntime:
             try:
                 sense = self._sense.get(timeout=0.1)
             except queue.Empty:
+                inbox.pump()  # between Senses too: Zenoh's queue never fills while none comes
                 if self._done.is_set():
                     return 0
                 if self._world_gone.is_set():
