@@ -6,15 +6,20 @@ Both the agent process (``agents.runtime``, which hears peers over Zenoh) and th
 agent through :meth:`Receiver.step` and report it with :meth:`Receiver.command` (every tick) and
 :meth:`Receiver.stats` (now and then, and last), so the two give the same trajectory and the same
 counts by construction. The messages handed in must be in (sender, sequence) order:
-each link draws its fates from its own seeded stream, in the order it is asked.
+each link draws its fates from its own seeded stream, in the order it is asked. The planner's
+wall time per call is measured here too (``PlanClock``): a figure, not part of the trajectory.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Mapping
+from dataclasses import replace
+from typing import Any
 
 from agents import pipeline
 from agents.config import AgentConfig
+from agents.planning import Plan, Planner, PlannerView
 from comms import messages
 from comms.loss import DelayQueue, Ledger, Link, compact
 
@@ -22,12 +27,36 @@ PeerMessage = messages.Pose | messages.Obstacle
 Heard = tuple[str, str, PeerMessage]  # (sender, topic, message)
 
 
+class PlanClock:
+    """The agent's planner, timed: every ``plan`` call's wall time (``time.perf_counter_ns``) is
+    counted, summed and its longest kept [µs]. Any other attribute is the planner's."""
+
+    def __init__(self, planner: Planner) -> None:
+        self.planner = planner
+        self.calls = 0
+        self.total_us = 0.0
+        self.max_us = 0.0
+
+    def plan(self, view: PlannerView) -> Plan:
+        t0 = time.perf_counter_ns()
+        plan = self.planner.plan(view)
+        us = (time.perf_counter_ns() - t0) / 1000.0
+        self.calls += 1
+        self.total_us += us
+        self.max_us = max(self.max_us, us)
+        return plan
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.planner, name)
+
+
 class Receiver:
     """One agent's links (one per peer and topic), the ledger of their fates, the queue of
-    delayed deliveries, and its counts of messages sent, heard and dropped."""
+    delayed deliveries, its counts of messages sent, heard and dropped, and its planner's clock."""
 
     def __init__(self, config: AgentConfig) -> None:
-        self.config = config
+        self.clock = PlanClock(config.planner)
+        self.config = replace(config, planner=self.clock)
         self.links = {
             (peer, topic): Link(spec, config.seed, peer, config.id, topic, config.dt)
             for peer, topics in config.receive.items()
@@ -83,4 +112,7 @@ class Receiver:
             rejected=dict(rejected) if rejected is not None else {},
             fixes=pipeline.fix_counts(state),
             transport=transport,
+            plan_calls=self.clock.calls,
+            plan_us_total=self.clock.total_us,
+            plan_us_max=self.clock.max_us,
         )

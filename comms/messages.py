@@ -95,6 +95,11 @@ class Stats:
     # realtime mode: the peer links as Zenoh reports them and the messages lost on the way
     # (``{"links": [{"dst", "reliability"}], "lost": {sender: n}}``); None in lockstep
     transport: Json = None
+    # the planner's wall time so far (agents.receiver.PlanClock): calls, their sum and the longest
+    # one [µs]; measured, so these differ between identical runs (the trajectory does not)
+    plan_calls: int = 0
+    plan_us_total: float = 0.0
+    plan_us_max: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -59,6 +59,7 @@ METRICS = (
     ("iae", "IAE [m·s]", "mean", "successful"),
     ("min_clearance", "min clearance [m]", "mean", "all"),
     ("collisions", "collisions per run", "mean", "all"),
+    ("plan_ms", "plan time per tick [ms]", "mean", "all"),
 )
 PAIR_TESTS = (
     ("success", "fisher"),
@@ -235,9 +236,11 @@ def read_runs(path: Path) -> list[dict[str, str]]:
 
 
 def run_metrics(r: Mapping[str, str]) -> dict[str, float | None]:
-    """One run's values of METRICS from its runs.csv row (IAE: the mean over its agents)."""
+    """One run's values of METRICS from its runs.csv row (IAE and plan time: the mean over its
+    agents)."""
     ids = sorted({c.rsplit(".", 1)[0] for c in r if c.endswith(".iae")})
     iaes = [x for x in (number(r.get(f"{a}.iae")) for a in ids) if x is not None]
+    plans = [x for x in (number(r.get(f"{a}.plan_ms")) for a in ids) if x is not None]
     return {
         "success": number(r.get("success")),
         "clean": None
@@ -250,6 +253,7 @@ def run_metrics(r: Mapping[str, str]) -> dict[str, float | None]:
         "iae": sum(iaes) / len(iaes) if iaes else None,
         "min_clearance": number(r.get("min_clearance")),
         "collisions": number(r.get("collisions")),
+        "plan_ms": sum(plans) / len(plans) if plans else None,
     }
 
 
@@ -369,8 +373,10 @@ def tables(spec: CompareSpec, source: str, sets: Sequence[str], out: Path) -> li
         "Rates: Wilson 95% intervals; means: Student-t 95% intervals. Time to goal, path length and "
         "IAE (the integral of the distance to the goal, averaged over the agents) are over the "
         "successful runs only, as in the VFH+D paper's Table 3; min clearance (robot rim to the "
-        "nearest static obstacle) and collisions over every run. Plan time per tick is not in "
-        "result.json: see bench/planners.py for each planner's cost per call.",
+        "nearest static obstacle) and collisions over every run. Plan time per tick: the wall time of "
+        "one planner call, measured by each agent (mean over the run and its agents; it depends on "
+        "the machine and its load: compare planners within one table, and see bench/planners.py "
+        "for each planner's cost per call on its own).",
         "",
     ]
     write_atomic(out / "compare.md", "\n".join(lines).encode())

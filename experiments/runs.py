@@ -23,7 +23,7 @@ AGENT_METRICS = (
     "arrived", "time_to_goal", "path_length", "min_clearance", "min_agent_distance",
     "collisions", "iae", "avg_speed", "loc_rmse", "crashed_at", "stalled", "longest_stall",
     "fix_accepted", "fix_rejected", "fix_recoveries", "loc_lost_time", "false_done",
-    "chatter_v", "chatter_w", "collided_with",
+    "chatter_v", "chatter_w", "collided_with", "plan_ms", "plan_ms_max",
 )  # fmt: skip
 NET_METRICS = ("sent", "received", "dropped")
 TOP_METRICS = (
@@ -32,8 +32,12 @@ TOP_METRICS = (
 )  # fmt: skip
 TIMING = ("run_wall_time", "startup_time")  # [s] measured here: launch to exit, launch to first tick
 WALL_COLUMNS = frozenset({"wall_time", "ticks_per_s", *TIMING})  # differ between identical runs
+PLAN_TIMING = ("plan_ms", "plan_ms_max")  # per agent, measured by the agent: differ between identical runs
 
 
+def wall_column(name: str) -> bool:
+    """Whether a runs.csv column is a wall-clock figure (it differs between identical runs)."""
+    return name in WALL_COLUMNS or name.rpartition(".")[2] in PLAN_TIMING
 
 
 def columns(axes: Sequence[Axis], agent_ids: Sequence[str]) -> list[str]:

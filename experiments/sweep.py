@@ -51,6 +51,7 @@ from experiments.runs import (
     cell,
     columns,
     row,
+    wall_column,
 )  # fmt: skip
 from experiments.status import FAILED, INTERRUPTED, bad_input
 from experiments.summary import RATES, PointSummary, print_table, summarize, write_all
@@ -60,7 +61,7 @@ _cell = cell  # the cell text of one value in runs.csv (kept under its old name 
 __all__ = [
     "AGENT_METRICS", "NET_METRICS", "TIMING", "TOP_METRICS", "WALL_COLUMNS", "Axis", "Job", "Point",
     "RunsFile", "SweepSpec", "aggregates", "columns", "expand", "jobs", "parse_axes", "row", "run_sweep",
-    "split_values",
+    "split_values", "wall_column",
 ]  # fmt: skip
 
 

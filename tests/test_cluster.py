@@ -21,7 +21,7 @@ from harness import ROOT
 from comms import session
 from experiments import cluster
 from experiments.local import run_local
-from experiments.runs import WALL_COLUMNS
+from experiments.runs import wall_column
 from experiments.sweep import SweepSpec, run_sweep
 from world.scenario import load_scenario
 
@@ -52,8 +52,8 @@ def test_local_cluster_sweep_gives_the_local_sweeps_rows(tmp_path: Path) -> None
     assert len({r["trajectory_sha256"] for r in there.values()}) == 3  # three different runs
     for key, row in here.items():
         assert row["status"] == "0"
-        assert {c: v for c, v in there[key].items() if c not in WALL_COLUMNS} == {
-            c: v for c, v in row.items() if c not in WALL_COLUMNS
+        assert {c: v for c, v in there[key].items() if not wall_column(c)} == {
+            c: v for c, v in row.items() if not wall_column(c)
         }, key
         assert (theirs.out / "runs" / f"{key[0]}-s{key[1]}" / "result.json").is_file()
 

@@ -48,6 +48,11 @@ def test_tables_have_every_planner_and_rates_inside_0_1(compared: Path) -> None:
             assert high - low > 0.0  # two runs never pin a Wilson interval down
     md = (compared / "compare.md").read_text()
     assert "| vfh+ |" in md and "| orca |" in md and "Wilson" in md
+    assert "plan time per tick [ms]" in md
+    for r in runs:  # every agent process timed its planner (3 s: 30 calls)
+        assert 0.0 < float(r["a.plan_ms"]) <= float(r["a.plan_ms_max"])
+    for r in table:
+        assert float(r["plan_ms.mean"]) > 0.0
     for name in ("pairs.csv", "summary.csv", "bars.png", "trajectories.png"):
         assert (compared / name).stat().st_size > 0
 

@@ -143,7 +143,7 @@ def _sweep(out: Path) -> list[str]:
 
 
 def _key(row: dict[str, str]) -> tuple[tuple[str, str], ...]:
-    return tuple(sorted((k, v) for k, v in row.items() if k not in sweep.WALL_COLUMNS))
+    return tuple(sorted((k, v) for k, v in row.items() if not sweep.wall_column(k)))
 
 
 def _on_disk(out: Path) -> tuple[bytes, list[dict[str, str]]]:

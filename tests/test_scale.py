@@ -6,9 +6,11 @@ timed: nothing here asserts on wall time."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import sys
 from pathlib import Path
+from types import ModuleType
 
 import msgpack
 import numpy as np
@@ -23,8 +25,18 @@ from world.join import JOIN_BASE, JOIN_PER_AGENT, JoinTimeoutError, join_timeout
 from world.scenario import load_scenario
 from world.sim import CommandIn, Sim
 
-sys.path.insert(0, str(ROOT / "bench"))
-import swarm  # bench/ is no package
+
+def _bench_module(name: str) -> ModuleType:
+    """bench/NAME.py, loaded from its file: bench/ is no package, and putting it on sys.path would
+    let bench/viz.py shadow the viz package for every test collected after this one."""
+    spec = importlib.util.spec_from_file_location(f"bench_{name}", ROOT / "bench" / f"{name}.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+swarm = _bench_module("swarm")
 
 
 def test_join_timeout_scales_with_the_number_of_agents_and_can_be_given() -> None:
@@ -128,7 +140,12 @@ def test_30_agents_in_process_give_the_same_hash_twice() -> None:
     first, second = run_local(s).result, run_local(s).result
     assert first["ticks"] == second["ticks"] == 100
     assert first["trajectory_sha256"] == second["trajectory_sha256"]
-    assert first["agents"] == second["agents"]
+    assert _unmeasured(first["agents"]) == _unmeasured(second["agents"])
+
+
+def _unmeasured(agents: dict) -> dict:
+    """Each agent's metrics without the planner's wall time (measured, never the same twice)."""
+    return {a: {k: v for k, v in m.items() if not k.startswith("plan_ms")} for a, m in agents.items()}
 
 
 def test_30_agents_as_30_processes_match_the_in_process_run(tmp_path: Path) -> None:

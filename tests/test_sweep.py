@@ -205,7 +205,7 @@ def _sweep(out: Path, *args: str, timeout: float = 120.0) -> subprocess.Complete
 def _rows(path: Path) -> set[tuple[tuple[str, str], ...]]:
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    return {tuple(sorted((k, v) for k, v in r.items() if k not in sweep.WALL_COLUMNS)) for r in rows}
+    return {tuple(sorted((k, v) for k, v in r.items() if not sweep.wall_column(k))) for r in rows}
 
 
 @pytest.fixture(scope="module")
@@ -262,9 +262,11 @@ def test_local_sweep_gives_the_processes_trajectories_and_stops(reference: Path,
     p = _sweep(out, *SWEEP, "--local")
     assert p.returncode == 0, p.stderr
     keep = ("point", "seed", "comms.pose.loss", "trajectory_sha256", "collision", "success", "a.path_length")
+
     def pick(path: Path) -> set[tuple[str, ...]]:
         with open(path, newline="") as f:
             return {tuple(r[k] for k in keep) for r in csv.DictReader(f)}
+
     assert pick(out / "runs.csv") == pick(reference / "runs.csv")
 
     stopped = tmp_path / "stopped"

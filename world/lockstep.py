@@ -50,6 +50,7 @@ class Intake:
         track.links = stats.links
         track.rejected = dict(stats.rejected)
         track.fixes = dict(stats.fixes)
+        track.plan = (stats.plan_calls, stats.plan_us_total, stats.plan_us_max)
         if isinstance(stats.transport, dict):
             track.transport = stats.transport
 

@@ -49,6 +49,7 @@ class AgentTrack:
     crashed_at: int | None = None
     rejected: dict[str, int] = field(default_factory=dict)  # messages the agent refused, by reason
     fixes: dict[str, int] = field(default_factory=dict)  # the agent's fix counters (Stats.fixes)
+    plan: tuple[int, float, float] = (0, 0.0, 0.0)  # planner calls, their total and longest [µs] (Stats)
     loc_lost_time: float = 0.0  # sim time the position estimate was off by more than LOC_TOLERANCE [s]
     false_done: bool = False  # declared itself done while truly farther than ARRIVE_RADIUS from the goal
     v_cmd: float | None = None  # last commanded speed [m/s]
@@ -171,6 +172,9 @@ class Metrics:
                 "rejected": dict(tr.rejected),
                 # absolute position fixes the agent's gate let in and kept out, and how often it
                 # re-initialised on the fix after a run of rejections (agents.localization)
+                # the planner's wall time per call [ms], mean and longest (measured: not reproducible)
+                "plan_ms": tr.plan[1] / tr.plan[0] / 1000.0 if tr.plan[0] else None,
+                "plan_ms_max": tr.plan[2] / 1000.0 if tr.plan[0] else None,
                 "fix_accepted": tr.fixes.get("accepted", 0),
                 "fix_rejected": tr.fixes.get("rejected", 0),
                 "fix_recoveries": tr.fixes.get("recovered", 0),
