@@ -37,7 +37,7 @@ from pathlib import Path
 from typing import Any
 
 from comms.osutil import write_atomic
-from experiments.stats import Estimate, Test, fisher, mann_whitney, mean_ci, rate_ci
+from experiments.stats import Estimate, Test, bootstrap_mean_ci, fisher, mann_whitney, mean_ci, rate_ci
 from experiments.status import BAD_INPUT, FAILED, INTERRUPTED, bad_input
 from experiments.summary import interval_text, number
 from world.scenario import Scenario, ScenarioError
@@ -47,7 +47,8 @@ PLANNER_KEY = "agent_defaults.planner"
 ENGINES = ("processes", "local")
 BASE_RADIUS = 0.2  # [m] the robot the planners' defaults are for (AgentDefaults.radius)
 
-# (column, heading, kind, over): kind "rate" (Wilson) or "mean" (Student t); over "all" runs
+# (column, heading, kind, over): kind "rate" (Wilson), "mean" (Student t) or "count" (bootstrap
+# of the mean, experiments.stats.bootstrap_mean_ci); over "all" runs
 # completed or only the "successful" ones (the VFH+D paper's Table 3 leaves failed trials out)
 METRICS = (
     ("success", "success", "rate", "all"),
@@ -58,7 +59,7 @@ METRICS = (
     ("path_length", "path length [m]", "mean", "successful"),
     ("iae", "IAE [m·s]", "mean", "successful"),
     ("min_clearance", "min clearance [m]", "mean", "all"),
-    ("collisions", "collisions per run", "mean", "all"),
+    ("collisions", "collisions per run", "count", "all"),
     ("plan_ms", "plan time per tick [ms]", "mean", "all"),
 )
 PAIR_TESTS = (
@@ -272,7 +273,8 @@ def build_rows(runs: Sequence[Mapping[str, str]], axes: Sequence[Any], names: Ma
             use = ok if over == "all" else [m for m in ok if m["success"] == 1]
             xs = tuple(x for x in (m[col] for m in use) if x is not None and math.isfinite(x))
             samples[col] = xs
-            estimates[col] = rate_ci(xs) if kind == "rate" else mean_ci(xs)
+            interval = {"rate": rate_ci, "mean": mean_ci, "count": bootstrap_mean_ci}[kind]
+            estimates[col] = interval(xs)
         failed = sum(1 for r in mine if r.get("status") == "1")
         shown = tuple(v for v, a in zip(point.values[1:], axes[1:], strict=True) if len(a.values) > 1)
         out.append(Row(names[point.values[0]], shown, len(ok), failed, estimates, samples))
@@ -370,7 +372,8 @@ def tables(spec: CompareSpec, source: str, sets: Sequence[str], out: Path) -> li
         )
     lines += [
         "",
-        "Rates: Wilson 95% intervals; means: Student-t 95% intervals. Time to goal, path length and "
+        "Rates: Wilson 95% intervals; means: Student-t 95% intervals; collisions per run: percentile "
+        "bootstrap 95% intervals of the mean. Time to goal, path length and "
         "IAE (the integral of the distance to the goal, averaged over the agents) are over the "
         "successful runs only, as in the VFH+D paper's Table 3; min clearance (robot rim to the "
         "nearest static obstacle) and collisions over every run. Plan time per tick: the wall time of "

@@ -158,7 +158,8 @@ def bars(rows: Sequence[Row], name: str, png: Path) -> None:
         if kind == "rate":
             ax.set_ylim(0.0, 1.05)
         note = ", successful runs" if over != "all" else ""
-        ax.set_title(f"{head} ({'Wilson' if kind == 'rate' else 't'} 95%{note})", fontsize=9)
+        method = {"rate": "Wilson", "count": "bootstrap"}.get(kind, "t")
+        ax.set_title(f"{head} ({method} 95%{note})", fontsize=9)
         ax.grid(axis="y", alpha=0.3)
         if groups[0] and k == 0:
             ax.legend(fontsize=7)

@@ -9,6 +9,9 @@
   m ± t_{1-a/2, n-1} s / sqrt(n): with 30 runs per point the mean is close to normal for these
   bounded metrics (e.g. Montgomery & Runger, *Applied Statistics and Probability for Engineers*,
   §8.2).
+- Counts per run (collisions per run: many zeros, a long tail) get a percentile bootstrap
+  interval of the mean (``scipy.stats.bootstrap``, 9,999 resamples, a fixed seed so a table is
+  reproducible), which stays inside the range of the data where a Student-t interval goes below 0.
 - Tests of an effect along a swept level: Fisher's exact test between the two extreme levels (a
   2×2 table, two-sided) with the risk difference as the effect size; the Cochran–Armitage test for
   a linear trend in proportions over all levels (P. Armitage, "Tests for linear trends in
@@ -23,6 +26,7 @@ import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from scipy import stats
 
 ALPHA = 0.05  # significance level of the conclusions [-]
@@ -63,6 +67,24 @@ def mean_ci(values: Iterable[float | None], level: float = 0.95) -> Estimate:
     s = math.sqrt(math.fsum((x - mean) ** 2 for x in xs) / (n - 1))
     half = float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * s / math.sqrt(n)
     return Estimate(n, mean, mean - half, mean + half, level)
+
+
+def bootstrap_mean_ci(values: Iterable[float | None], level: float = 0.95) -> Estimate:
+    """Mean and percentile-bootstrap interval of the finite values (for counts per run)."""
+    _check_level(level)
+    xs = _finite(values)
+    n = len(xs)
+    if n == 0:
+        return Estimate(0, math.nan, math.nan, math.nan, level)
+    mean = math.fsum(xs) / n
+    if n == 1:
+        return Estimate(1, mean, math.nan, math.nan, level)
+    if min(xs) == max(xs):  # every run the same: nothing to resample
+        return Estimate(n, mean, mean, mean, level)
+    res = stats.bootstrap(
+        (xs,), np.mean, confidence_level=level, n_resamples=9999, method="percentile", random_state=0
+    )
+    return Estimate(n, mean, float(res.confidence_interval.low), float(res.confidence_interval.high), level)
 
 
 def wilson(successes: int, n: int, level: float = 0.95) -> Estimate:

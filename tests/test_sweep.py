@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from experiments import summary, sweep
-from experiments.stats import fisher, mann_whitney, mean_ci, rate_ci, trend, wilson
+from experiments.stats import bootstrap_mean_ci, fisher, mann_whitney, mean_ci, rate_ci, trend, wilson
 from world.scenario import ScenarioError
 
 # ---------------------------------------------------------------------------------------- grid
@@ -69,6 +69,16 @@ def test_confidence_interval_matches_a_hand_computation() -> None:
     assert mean_ci([0, 0, 0]).width == 0.0
     assert math.isnan(mean_ci([5.0]).low) and mean_ci([5.0]).mean == 5.0
     assert mean_ci([]).n == 0 and math.isnan(mean_ci([None]).mean)
+
+
+def test_bootstrap_interval_of_counts_stays_inside_the_data_where_student_t_does_not() -> None:
+    counts = [0] * 27 + [1, 2, 4]  # collisions per run: mostly none, a tail
+    t, b = mean_ci(counts), bootstrap_mean_ci(counts)
+    assert t.low < 0.0  # a count cannot have a negative mean
+    assert 0.0 <= b.low < b.mean == t.mean < b.high <= 4.0
+    assert bootstrap_mean_ci(counts) == b  # seeded: the same table twice
+    assert bootstrap_mean_ci([0, 0, 0]).width == 0.0  # every run the same
+    assert math.isnan(bootstrap_mean_ci([3]).low) and bootstrap_mean_ci([]).n == 0
 
 
 def test_wilson_interval_matches_the_formula_and_never_leaves_0_1() -> None:
