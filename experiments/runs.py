@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from comms.osutil import fsync_path
+from comms.osutil import fsync_path, write_atomic
 from experiments.grid import Axis, Job
 from experiments.summary import SUMMARY
 from world.scenario import ScenarioError
@@ -132,8 +132,27 @@ class RunsFile:
         if not lines:
             return []
         if lines[0] != self.header:
-            raise ValueError("its columns are those of another sweep")
+            if not self._older(lines[0]):
+                raise ValueError("its columns are those of another sweep")
+            lines = self._widen(lines)
         return [dict(zip(self.header, r, strict=True)) for r in lines[1:] if len(r) == len(self.header)]
+
+    def _older(self, old: Sequence[str]) -> bool:
+        """Whether ``old`` is this header from before a version added per-agent metric columns:
+        the same columns in the same order, less some whose metric is one of AGENT_METRICS."""
+        added = [c for c in self.header if c not in old]
+        kept = [c for c in self.header if c in old]
+        return kept == list(old) and all(c.rpartition(".")[2] in AGENT_METRICS for c in added)
+
+    def _widen(self, lines: list[list[str]]) -> list[list[str]]:
+        """Rewrite the file under this header (the new columns empty in the old rows), atomically."""
+        old = lines[0]
+        cells = [dict(zip(old, r, strict=True)) for r in lines[1:] if len(r) == len(old)]
+        rows = [self.header] + [[r.get(c, "") for c in self.header] for r in cells]
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerows(rows)
+        write_atomic(self.path, buf.getvalue().encode("utf-8"))
+        return rows
 
     def open(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)

@@ -176,6 +176,27 @@ def test_runs_file_appends_repairs_a_torn_line_and_refuses_a_foreign_header(tmp_
         sweep.RunsFile(path, sweep.columns(sweep.parse_axes(["duration=5"], "t3.toml"), ["a", "b"])).load()
 
 
+def test_runs_file_of_an_older_version_is_widened_to_the_new_metric_columns(tmp_path: Path) -> None:
+    """A sweep begun before a version added per-agent metrics (plan_ms) resumes: its rows are kept,
+    the new columns empty in them; a different grid is still refused."""
+    axes = sweep.parse_axes(["comms.pose.loss=0,0.5"], "t3.toml")
+    header = sweep.columns(axes, ["a", "b"])
+    old = [c for c in header if not c.endswith((".plan_ms", ".plan_ms_max"))]
+    path = tmp_path / "runs.csv"
+    f = sweep.RunsFile(path, old)
+    f.open()
+    (job, _) = sweep.jobs(sweep.expand(axes), 1, 0)
+    f.append(sweep.row(job, axes, 0, _result(), {"run_wall_time": 2.0, "startup_time": 0.4}))
+    f.close()
+    (row,) = sweep.RunsFile(path, header).load()
+    assert row["point"] == "p00" and row["a.arrived"] == "1" and row["a.plan_ms"] == ""
+    assert path.read_text().splitlines()[0].split(",") == header  # rewritten under the new header
+    (again,) = sweep.RunsFile(path, header).load()
+    assert again == row
+    with pytest.raises(ValueError, match="another sweep"):
+        sweep.RunsFile(path, [*header, "b.made_up"]).load()
+
+
 def test_summary_and_plots_from_rows(tmp_path: Path) -> None:
     axes = sweep.parse_axes(["comms.pose.loss=0,1", "world.dt=0.1,0.05", "duration=10"], "t3.toml")
     points = sweep.expand(axes)
