@@ -5,7 +5,7 @@ Decoding (``comms.messages``) refuses garbage. This module refuses messages that
 cannot be real: a ``Sense`` for a tick already handled or far ahead, with a depth image of the
 wrong width or absurd readings; a peer's pose or obstacle outside the map (plus a margin), with
 an absurd speed or size, or stamped at a time the run does not have. Sequence numbers far ahead
-of a peer's watermark are refused by the inbox (``agents.runtime.Inbox``). Every refusal has a
+of a peer's watermark are refused by the inbox (``agents.inbox.Inbox``). Every refusal has a
 reason, counted by :class:`Rejections` and reported in each ``Command`` (``rejected``), so it ends
 up in telemetry and in ``result.json`` ``agents.<id>.rejected``.
 

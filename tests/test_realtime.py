@@ -11,7 +11,7 @@ from pathlib import Path
 from scipy.stats import norm
 from support import rasteirinho
 
-from agents.runtime import SEQ_SLACK, Inbox
+from agents.inbox import SEQ_SLACK, Inbox
 from comms import messages
 from comms.keys import Keys
 from world.guard import CommandGuard, Limits

@@ -14,8 +14,9 @@ import zenoh
 from harness import ManualRun, TruthLog
 
 from agents.config import from_config
+from agents.inbox import Inbox
 from agents.receiver import Receiver
-from agents.runtime import AgentOptions, AgentRuntime, Inbox
+from agents.runtime import AgentOptions, AgentRuntime
 from comms import messages
 from comms.keys import Keys
 from comms.schema import AgentSetup, KnownMap, TelemetryData

@@ -1,0 +1,188 @@
+"""The agent's inbox: peer messages heard on ``net/*``, checked, buffered per sender until the
+tick whose watermarks name them, and counted when refused. ``agents.runtime`` feeds it from its
+Zenoh subscription; it does no other I/O."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import zenoh
+
+from agents.guard import Guard, Rejections
+from agents.receiver import PeerMessage
+from comms import messages
+from comms.keys import Keys
+
+_KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
+
+
+def _decode_peer(payload: bytes, topic: str) -> PeerMessage:
+    """A peer message of ``topic``'s kind, strictly decoded (``messages.DecodeError`` otherwise)."""
+    if topic == "pose":
+        return messages.decode(payload, messages.Pose)
+    return messages.decode(payload, messages.Obstacle)
+
+
+SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
+MAX_PENDING = 1024  # buffered messages per peer (a flood before the first Sense)
+NET_QUEUE = 1 << 16  # peer samples Zenoh may hold for the agent between two pumps
+POLL = 0.0002  # [s] between pumps while a watermark waits for a message still on its way
+
+
+class Inbox:
+    """Peer messages heard on ``net/*``, buffered per sender until their tick comes.
+
+    The agent's subscriber is a Zenoh FIFO channel (``attach``), which the agent's main thread
+    pumps (``pump``, in ``wait`` and ``heard``), not a Python callback: a peer's message then
+    costs no thread of ours a wake-up and no hand-over of the GIL while the pipeline runs, and
+    in lockstep every message a Sense's watermarks name is already queued when that Sense comes
+    (the world sends the Sense after the commands, which each peer sent after its messages, and
+    one link to the agent carries both in order), so ``wait`` polls only for a late one.
+
+    A message is refused (counted by reason) when it does not decode, names another sender than
+    its key, is implausible (``guard``), repeats a sequence number already heard, or runs more
+    than ``SEQ_SLACK`` past the sender's contiguous run (a peer's messages arrive in order over
+    reliable Zenoh, so a far-ahead number is forged; it would otherwise hold a slot that the
+    real message then could not take). Before the first Sense there is no bound: a (re)joining
+    agent hears peers that are far along already."""
+
+    def __init__(self, me: str, peers: tuple[str, ...], guard: Guard | None = None) -> None:
+        self.me = me
+        self.guard = guard
+        self._cond = threading.Condition()
+        self._pending: dict[str, dict[int, tuple[str, PeerMessage]]] = {p: {} for p in sorted(peers)}
+        self._upto = dict.fromkeys(peers, -1)  # highest seq with every seq below it heard or given up
+        self._seen = dict.fromkeys(peers, -1)  # highest seq accepted
+        self._given_up = dict.fromkeys(peers, 0)  # seqs below a drain's watermark never heard
+        self._floor = dict.fromkeys(peers, -1)  # realtime: a peer's sequence per the world (bound)
+        self._started = False  # a first Sense has set where the peers' sequences stand
+        self.rejections = Rejections()
+        self._subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
+        self._source: zenoh.Handler[zenoh.Sample] | None = None
+
+    def attach(self, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]) -> None:
+        """Take peer samples from ``subscriber``'s FIFO channel at each ``pump``."""
+        self._subscriber, self._source = subscriber, subscriber.handler
+
+    def pump(self) -> None:
+        """Hear every sample queued in the attached source (none attached: nothing to do)."""
+        source = self._source
+        if source is None:
+            return
+        while (sample := source.try_recv()) is not None:
+            self.on_sample(sample)
+
+    @property
+    def rejected(self) -> dict[str, int]:
+        return self.rejections.snapshot()
+
+    def start(self, watermarks: dict[str, int]) -> None:
+        """The first Sense: what lies below its watermarks and was not heard never will be (a
+        (re)joining agent missed it); from now on sequences are bounded by ``SEQ_SLACK``."""
+        with self._cond:
+            for p, w in watermarks.items():
+                if p in self._upto:
+                    self._upto[p] = max(self._upto[p], w)
+                    self._advance(p)
+            self._started = True
+
+    def _advance(self, sender: str) -> None:
+        while self._upto[sender] + 1 in self._pending[sender]:
+            self._upto[sender] += 1
+
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        topic, sender = Keys.net_parts(str(sample.key_expr))
+        if sender == self.me:
+            return
+        if topic not in _KINDS:
+            self.rejections.add("unknown-topic")
+            return
+        if sender not in self._pending:
+            self.rejections.add("unknown-sender")
+            return
+        try:
+            msg = _decode_peer(sample.payload.to_bytes(), topic)
+        except messages.DecodeError as e:
+            self.rejections.add(e.reason)
+            return
+        if msg.sender != sender:
+            self.rejections.add("spoofed-sender")
+            return
+        reason = self.guard.peer(msg) if self.guard is not None else None
+        if reason is not None:
+            self.rejections.add(reason)
+            return
+        with self._cond:
+            pending = self._pending[sender]
+            if msg.seq <= self._upto[sender] or msg.seq in pending:
+                self.rejections.add("stale-seq")
+                return
+            if self._started and msg.seq > max(self._upto[sender], self._floor[sender]) + SEQ_SLACK:
+                self.rejections.add("seq-jump")
+                return
+            if len(pending) >= MAX_PENDING:
+                self.rejections.add("inbox-full")
+                return
+            pending[msg.seq] = (topic, msg)
+            self._seen[sender] = max(self._seen[sender], msg.seq)
+            self._advance(sender)
+            self._cond.notify_all()
+
+    def wait(self, watermarks: dict[str, int], timeout: float) -> bool:
+        """Block until every seq up to each peer's watermark is heard (or ``timeout`` [s])."""
+
+        def ready() -> bool:
+            return all(self._upto.get(p, -1) >= w for p, w in watermarks.items() if p in self._upto)
+
+        if self._source is None:  # fed by on_sample from elsewhere
+            with self._cond:
+                return self._cond.wait_for(ready, timeout)
+        deadline = time.monotonic() + timeout
+        while True:
+            self.pump()
+            with self._cond:
+                if ready():
+                    return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(POLL)
+
+    def drain(self, watermarks: dict[str, int]) -> list[tuple[str, str, PeerMessage]]:
+        """Take every buffered message with seq <= its sender's watermark, in (sender, seq) order.
+        What is still missing below a watermark by now is given up on (the wait timed out), so
+        one lost message costs one timeout, not one per tick."""
+        out: list[tuple[str, str, PeerMessage]] = []
+        with self._cond:
+            for sender, buf in self._pending.items():  # in sender order (sorted at __init__)
+                wm = watermarks.get(sender, -1)
+                taken = sorted(s for s in buf if s <= wm) if buf else []
+                for seq in taken:
+                    topic, msg = buf.pop(seq)
+                    out.append((sender, topic, msg))
+                if self._started and wm > self._upto[sender]:
+                    beyond = sum(1 for seq in taken if seq > self._upto[sender])
+                    self._given_up[sender] += wm - self._upto[sender] - beyond
+                self._upto[sender] = max(self._upto[sender], wm)
+                self._advance(sender)
+        return out
+
+    def bound(self, watermarks: dict[str, int]) -> None:
+        """Realtime: the world's watermarks (over TCP, so trusted) say how far each peer really
+        is; a peer's sequence may run ``SEQ_SLACK`` past them, however many of its messages
+        the UDP transport lost since the last one heard (they are counted at the next drain)."""
+        with self._cond:
+            for p, w in watermarks.items():
+                if p in self._floor:
+                    self._floor[p] = max(self._floor[p], w)
+
+    def heard(self) -> dict[str, int]:
+        """The highest sequence accepted from each peer (realtime: drain up to here)."""
+        self.pump()
+        with self._cond:
+            return dict(self._seen)
+
+    def gaps(self) -> dict[str, int]:
+        """Per peer, the sequence numbers given up on: never heard, yet a later one was."""
+        with self._cond:
+            return dict(self._given_up)
