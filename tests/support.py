@@ -42,3 +42,11 @@ def local_results(
     from world.scenario import load_scenario
 
     return [run_local(load_scenario(name, [*overrides, f"seed={s}"])).result for s in seeds]
+
+
+MEASURED = ("plan_ms", "plan_ms_max")  # per-agent wall-clock figures: never the same in two runs
+
+
+def unmeasured(metrics: dict[str, Any]) -> dict[str, Any]:
+    """One agent's result.json metrics without its wall-clock figures, to compare two runs."""
+    return {k: v for k, v in metrics.items() if k not in MEASURED}

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy import stats
-from support import rasteirinho
+from support import rasteirinho, unmeasured
 
 from agents.localization import EkfParams, EkfState, ekf_init, ekf_step
 from agents.pipeline import Outputs
@@ -115,4 +115,4 @@ def test_kidnap_over_real_processes_reports_the_fix_counters(tmp_path: Path) -> 
     assert a["loc_lost_time"] < BACK_WITHIN
     local = run_local(load_scenario("kidnap")).result
     assert local["trajectory_sha256"] == r.result["trajectory_sha256"]
-    assert local["agents"]["a"] == {k: v for k, v in a.items()}
+    assert unmeasured(local["agents"]["a"]) == unmeasured(a)

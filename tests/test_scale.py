@@ -16,7 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 from harness import ROOT, cli, descendants, popen, wait_gone
-from support import rasteirinho
+from support import rasteirinho, unmeasured
 
 from comms import messages, session
 from experiments import launcher
@@ -140,12 +140,9 @@ def test_30_agents_in_process_give_the_same_hash_twice() -> None:
     first, second = run_local(s).result, run_local(s).result
     assert first["ticks"] == second["ticks"] == 100
     assert first["trajectory_sha256"] == second["trajectory_sha256"]
-    assert _unmeasured(first["agents"]) == _unmeasured(second["agents"])
-
-
-def _unmeasured(agents: dict) -> dict:
-    """Each agent's metrics without the planner's wall time (measured, never the same twice)."""
-    return {a: {k: v for k, v in m.items() if not k.startswith("plan_ms")} for a, m in agents.items()}
+    assert {a: unmeasured(m) for a, m in first["agents"].items()} == {
+        a: unmeasured(m) for a, m in second["agents"].items()
+    }
 
 
 def test_30_agents_as_30_processes_match_the_in_process_run(tmp_path: Path) -> None:
