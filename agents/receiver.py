@@ -47,7 +47,10 @@ class PlanClock:
         return plan
 
     def __getattr__(self, name: str) -> Any:
-        return getattr(self.planner, name)
+        planner = self.__dict__.get("planner")  # absent while copy or pickle rebuilds the clock
+        if planner is None:
+            raise AttributeError(name)
+        return getattr(planner, name)
 
 
 class Receiver:

@@ -429,3 +429,19 @@ def test_vff_com_aux_inserts_holds_and_drops_the_auxiliary_point() -> None:
     boundary = make_planner({**spec, "placement": "boundary"}).plan(view(p, g))
     qb = boundary.subgoal
     assert CELL[1] - 0.5 - 0.25 < qb[1] <= CELL[1] - 0.5 + 1e-9  # just beyond the margin
+
+
+def test_the_plan_clock_times_calls_and_stands_in_for_its_planner() -> None:
+    import copy
+    import pickle
+
+    from agents.receiver import PlanClock
+
+    planner = make_planner({"name": "vff-90", "side": "left"})
+    clock = PlanClock(planner)
+    v = view(BELOW_PROT, (BELOW_PROT[0] + 5.0, BELOW_PROT[1] + 6.0))
+    assert clock.plan(v) == planner.plan(v) and clock.plan(v) == planner.plan(v)
+    assert clock.calls == 2 and 0.0 < clock.max_us <= clock.total_us
+    assert clock.side == "left" and getattr(clock, "uses_scan", False) is False
+    for twin in (copy.deepcopy(clock), pickle.loads(pickle.dumps(clock))):
+        assert twin.calls == 2 and twin.plan(v) == planner.plan(v)
