@@ -54,16 +54,22 @@ def _check_level(level: float) -> None:
         raise ValueError(f"confidence level must be in (0, 1), not {level}")
 
 
-def mean_ci(values: Iterable[float | None], level: float = 0.95) -> Estimate:
-    """Mean and Student-t interval of the finite values (None and nan are left out)."""
+def _sample(values: Iterable[float | None], level: float) -> tuple[list[float], float, Estimate | None]:
+    """The finite values, their mean, and the whole Estimate already when there are fewer than two."""
     _check_level(level)
     xs = _finite(values)
+    if not xs:
+        return xs, math.nan, Estimate(0, math.nan, math.nan, math.nan, level)
+    mean = math.fsum(xs) / len(xs)
+    return xs, mean, Estimate(1, mean, math.nan, math.nan, level) if len(xs) == 1 else None
+
+
+def mean_ci(values: Iterable[float | None], level: float = 0.95) -> Estimate:
+    """Mean and Student-t interval of the finite values (None and nan are left out)."""
+    xs, mean, early = _sample(values, level)
+    if early is not None:
+        return early
     n = len(xs)
-    if n == 0:
-        return Estimate(0, math.nan, math.nan, math.nan, level)
-    mean = math.fsum(xs) / n
-    if n == 1:
-        return Estimate(1, mean, math.nan, math.nan, level)
     s = math.sqrt(math.fsum((x - mean) ** 2 for x in xs) / (n - 1))
     half = float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * s / math.sqrt(n)
     return Estimate(n, mean, mean - half, mean + half, level)
@@ -71,20 +77,16 @@ def mean_ci(values: Iterable[float | None], level: float = 0.95) -> Estimate:
 
 def bootstrap_mean_ci(values: Iterable[float | None], level: float = 0.95) -> Estimate:
     """Mean and percentile-bootstrap interval of the finite values (for counts per run)."""
-    _check_level(level)
-    xs = _finite(values)
-    n = len(xs)
-    if n == 0:
-        return Estimate(0, math.nan, math.nan, math.nan, level)
-    mean = math.fsum(xs) / n
-    if n == 1:
-        return Estimate(1, mean, math.nan, math.nan, level)
+    xs, mean, early = _sample(values, level)
+    if early is not None:
+        return early
     if min(xs) == max(xs):  # every run the same: nothing to resample
-        return Estimate(n, mean, mean, mean, level)
+        return Estimate(len(xs), mean, mean, mean, level)
     res = stats.bootstrap(
         (xs,), np.mean, confidence_level=level, n_resamples=9999, method="percentile", random_state=0
     )
-    return Estimate(n, mean, float(res.confidence_interval.low), float(res.confidence_interval.high), level)
+    ci = res.confidence_interval
+    return Estimate(len(xs), mean, float(ci.low), float(ci.high), level)
 
 
 def wilson(successes: int, n: int, level: float = 0.95) -> Estimate:
