@@ -18,9 +18,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, cast
 
-from scipy import stats
-
 from experiments.local import run_local
+from experiments.stats import fisher as fisher_test
+from experiments.stats import wilson
 from world.generate import KINDS, scenario_dict
 from world.overrides import apply_overrides
 from world.scenario import scenario_from_dict
@@ -30,11 +30,6 @@ COLUMNS = (
     *("config", "kind", "seed", "planner"),
     *("arrived", "stalled", "collisions", "time_to_goal", "path_length"),
 )
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    ci = stats.binomtest(k, n).proportion_ci(method="wilson")
-    return float(ci.low), float(ci.high)
 
 
 def run_family(
@@ -93,13 +88,14 @@ def table(kind: str, config: str, runs: Path, dest: Path) -> None:
     def fisher(a: tuple[int, int], b: tuple[int, int]) -> str:
         if not (a[1] and b[1]):
             return "-"
-        return f"{stats.fisher_exact([[a[0], a[1] - a[0]], [b[0], b[1] - b[0]]]).pvalue:.3g}"
+        return f"{fisher_test(a[0], a[1], b[0], b[1]).p:.3g}"
 
     default = [r for r in every if r["config"] == "default"]
     for planner in dict.fromkeys(r["planner"] for r in rows):
         k, n = arrivals(planner, rows)
         t = sum(int(r["stalled"]) for r in rows if r["planner"] == planner)
-        (al, ah), (tl, th) = wilson(k, n), wilson(t, n)
+        arr, trap = wilson(k, n), wilson(t, n)
+        (al, ah), (tl, th) = (arr.low, arr.high), (trap.low, trap.high)
         vs_vff = fisher((k, n), arrivals("vff", rows))
         vs_default = fisher((k, n), arrivals(planner, default)) if config != "default" else "-"
         lines.append(
