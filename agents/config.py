@@ -99,6 +99,7 @@ def from_config(
             max_range=sensor["max_range"],
             min_range=sensor["min_range"],
             hold_time=sensor["hold_time"],
+            track=bool(sensor["track"]),
             face_points=int(sensor["share_points"]),
         ),
         angles=column_angles(sensor["fov_deg"], sensor["columns"]),

@@ -21,6 +21,13 @@ Hold rule (the paper leaves the details open; this is the choice made here):
   things. The held point therefore expires only after ``hold_time`` with nothing in view (or is
   superseded as soon as the robot, moving away from it, sees something closer);
 - ``hold_time = 0`` disables the hold: only the current nearest point is returned.
+- ``track = True`` (our option, off by default; the dissertation holds a fixed point): the held
+  point moves on at the velocity estimated from its successive sightings, so a person who leaves
+  the narrow view while walking past is avoided where they are, not where they were last seen.
+  A sighting within ``same_obstacle`` of the predicted point is the same obstacle; its velocity
+  is the sighting-to-sighting velocity, averaged with the previous estimate from the third
+  sighting on, capped at ``track_speed``; such a sighting always updates the track. Anything
+  else seen starts a new track at rest.
 
 What the robot avoids is that nearest point; what it shares is more: the obstacle's visible face
 (the nearest point's surface in the range image, ``nearest_face``), held with it. A receiver on
@@ -34,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -48,6 +55,8 @@ class PerceptionParams:
     map_margin: float = 0.25  # points this close to the known map are the map itself, not obstacles [m]
     face_points: int = 8  # most points of the nearest obstacle's visible face kept for sharing [-]
     face_gap: float = 0.15  # neighbouring columns farther apart than this belong to different things [m]
+    track: bool = False  # the held point moves at its estimated velocity (our option) [-]
+    track_speed: float = 1.5  # the fastest a tracked obstacle is believed to move [m/s]
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.min_range < self.max_range):
@@ -59,6 +68,8 @@ class PerceptionParams:
             raise ValueError(f"PerceptionParams.hold_time must be >= 0 (0 disables), got {self.hold_time!r}")
         if self.face_points < 1:
             raise ValueError(f"PerceptionParams.face_points must be >= 1, got {self.face_points!r}")
+        if not self.track_speed > 0.0:
+            raise ValueError(f"PerceptionParams.track_speed must be > 0, got {self.track_speed!r}")
 
 
 @dataclass(frozen=True)
@@ -68,6 +79,40 @@ class PerceptionState:
     point: tuple[float, float] | None = None  # held point, world frame [m]
     t_seen: float = -math.inf  # sim time the held point was last seen or refreshed [s]
     face: tuple[tuple[float, float], ...] = ()  # the held point's visible face, world frame [m]
+    velocity: tuple[float, float] = (0.0, 0.0)  # the held point's estimated velocity (``track``) [m/s]
+    t_fix: float = -math.inf  # sim time ``point`` was last actually seen [s]
+    sightings: int = 0  # sightings of the held obstacle's track so far (``track``) [-]
+
+
+def _moved(state: PerceptionState, t: float) -> tuple[tuple[float, float], tuple[tuple[float, float], ...]]:
+    """The held point and face where its track puts them at ``t`` (where they were when not tracking)."""
+    assert state.point is not None
+    dt = t - state.t_fix
+    vx, vy = state.velocity
+    if dt <= 0.0 or (vx == 0.0 and vy == 0.0):
+        return state.point, state.face
+    dx, dy = vx * dt, vy * dt
+    return (state.point[0] + dx, state.point[1] + dy), tuple((x + dx, y + dy) for x, y in state.face)
+
+
+def _track(
+    state: PerceptionState, seen: tuple[float, float], t: float, params: PerceptionParams
+) -> tuple[tuple[float, float], int]:
+    """The track's velocity [m/s] and sightings after seeing ``seen`` at ``t``; a new obstacle
+    starts at rest with one sighting."""
+    if not params.track or state.point is None or t <= state.t_fix:
+        return (0.0, 0.0), 1
+    predicted, _ = _moved(state, t)
+    if math.hypot(seen[0] - predicted[0], seen[1] - predicted[1]) > params.same_obstacle:
+        return (0.0, 0.0), 1
+    dt = t - state.t_fix
+    vx, vy = (seen[0] - state.point[0]) / dt, (seen[1] - state.point[1]) / dt
+    if state.sightings > 1:  # the second sighting gives the first velocity; later ones average in
+        vx, vy = 0.5 * (state.velocity[0] + vx), 0.5 * (state.velocity[1] + vy)
+    speed = math.hypot(vx, vy)
+    if speed > params.track_speed:
+        vx, vy = vx * params.track_speed / speed, vy * params.track_speed / speed
+    return (vx, vy), state.sightings + 1
 
 
 @dataclass(frozen=True)
@@ -192,25 +237,28 @@ def perceive(
         seen_range = math.hypot(seen[0] - ex, seen[1] - ey)
         return PerceptionState(), Detection(seen[0], seen[1], seen_range, t, False, face)
 
-    held = state.point
-    if held is not None and t - state.t_seen > params.hold_time:
-        held = None
+    if state.point is not None and t - state.t_seen > params.hold_time:
+        state = PerceptionState()
+    held, held_face = (None, ()) if state.point is None else _moved(state, t)
 
     if seen is not None:
         seen_range = math.hypot(seen[0] - ex, seen[1] - ey)
-        if held is None or seen_range <= math.hypot(held[0] - ex, held[1] - ey):
-            return PerceptionState(seen, t, face), Detection(seen[0], seen[1], seen_range, t, False, face)
+        near = held is not None and math.hypot(seen[0] - held[0], seen[1] - held[1]) <= params.same_obstacle
+        if held is None or seen_range <= math.hypot(held[0] - ex, held[1] - ey) or (params.track and near):
+            velocity, sightings = _track(state, seen, t, params)
+            return PerceptionState(seen, t, face, velocity, t, sightings), Detection(
+                seen[0], seen[1], seen_range, t, False, face
+            )
         # Something farther is in view: the closer held point is still the one to avoid. It
         # counts as still in view (refreshed) only when the point seen is near it; otherwise a
         # wall seen farther away would keep a person's old position alive for ever.
-        near = math.hypot(seen[0] - held[0], seen[1] - held[1]) <= params.same_obstacle
         t_held = t if near else state.t_seen
-        return PerceptionState(held, t_held, state.face), Detection(
-            held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), t_held, True, state.face
+        return replace(state, t_seen=t_held), Detection(
+            held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), t_held, True, held_face
         )
 
     if held is None:
         return PerceptionState(), None
-    return PerceptionState(held, state.t_seen, state.face), Detection(
-        held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), state.t_seen, True, state.face
+    return state, Detection(
+        held[0], held[1], math.hypot(held[0] - ex, held[1] - ey), state.t_seen, True, held_face
     )

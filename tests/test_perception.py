@@ -145,3 +145,46 @@ def test_bad_inputs_are_rejected() -> None:
         PerceptionParams(min_range=3.0)
     with pytest.raises(ValueError, match="matching"):
         nearest_point(np.zeros(10, np.float32), ANGLES, True, P)
+
+
+def _approach(params: PerceptionParams) -> tuple[PerceptionState, float]:
+    """An obstacle seen dead ahead at 2.0, 1.9, 1.8, 1.7 m over 0.3 s (0.1 s apart), then gone."""
+    state = PerceptionState()
+    for i, z in enumerate((2.0, 1.9, 1.8, 1.7)):
+        state, det = perceive(state, _centre(z), ANGLES, True, ORIGIN, 0.1 * i, params)
+        assert det is not None and not det.held
+    return state, 0.3
+
+
+def test_tracked_point_moves_on_at_its_sighted_velocity() -> None:
+    p = PerceptionParams(track=True)
+    state, t = _approach(p)
+    vx, vy = state.velocity
+    assert vx == pytest.approx(-1.0, abs=0.15) and vy == pytest.approx(0.0, abs=0.05)  # 0.1 m per 0.1 s
+    state, det = perceive(state, np.zeros(640, np.float32), ANGLES, True, ORIGIN, t + 0.5, p)
+    assert det is not None and det.held
+    assert det.x == pytest.approx(1.7 + 0.5 * vx) and det.range == pytest.approx(abs(det.x))
+    assert all(fx == pytest.approx(det.x) for fx, _ in det.face)  # the face moves with it
+
+
+def test_untracked_point_stays_where_it_was_seen() -> None:
+    state, t = _approach(P)  # the dissertation's hold (the default): a fixed point
+    assert state.velocity == (0.0, 0.0)
+    _, det = perceive(state, np.zeros(640, np.float32), ANGLES, True, ORIGIN, t + 0.5, P)
+    assert det is not None and det.held and det.x == pytest.approx(1.7)
+
+
+def test_a_sighting_far_from_the_prediction_starts_a_new_track_at_rest() -> None:
+    p = PerceptionParams(track=True)
+    state, t = _approach(p)
+    # Something 1.0 m ahead (0.6 m from where the track says the obstacle is now): another obstacle.
+    state, det = perceive(state, _centre(1.0), ANGLES, True, ORIGIN, t + 0.1, p)
+    assert det is not None and not det.held and state.velocity == (0.0, 0.0)
+
+
+def test_tracked_speed_is_capped() -> None:
+    p = PerceptionParams(track=True, track_speed=0.5, same_obstacle=0.5)
+    state, _ = _approach(p)
+    assert math.hypot(*state.velocity) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="track_speed"):
+        PerceptionParams(track_speed=0.0)
