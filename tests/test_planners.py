@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import importlib
 import math
+import pkgutil
+import subprocess
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +16,7 @@ from hypothesis import strategies as st
 
 from agents.planning import (
     COMPONENT_KEYS,
+    PLANNER_MODULES,
     KnownMap,
     Plan,
     PlannerParams,
@@ -160,6 +165,48 @@ def test_register_refuses_a_duplicate_name() -> None:
         class Again(PlannerParams):
             def plan(self, view: PlannerView) -> Plan:  # pragma: no cover
                 raise NotImplementedError
+
+
+def test_the_name_table_is_what_the_modules_register() -> None:
+    """Every module of the package imported: each name is registered by the module the table
+    names for it, and no module registers a name the table lacks (``make_planner`` would never
+    import it)."""
+    import agents.planning as package
+
+    for info in pkgutil.iter_modules(package.__path__):
+        importlib.import_module(f"agents.planning.{info.name}")
+    assert set(planner_names()) == set(PLANNER_MODULES)
+    for name, module in PLANNER_MODULES.items():
+        assert planner_class(name).__module__ == module
+
+
+def test_register_refuses_a_table_name_from_another_module(monkeypatch: pytest.MonkeyPatch) -> None:
+    from agents.planning import base
+
+    monkeypatch.delitem(base._REGISTRY, "mpc", raising=False)  # as before mpc's module is imported
+    with pytest.raises(ValueError, match=r"'mpc' is already registered by agents\.planning\.mpc"):
+
+        @register("mpc")
+        @dataclass(frozen=True)
+        class NotMpc(PlannerParams):
+            def plan(self, view: PlannerView) -> Plan:  # pragma: no cover
+                raise NotImplementedError
+
+
+def test_an_agent_imports_only_the_planner_it_runs() -> None:
+    """A fresh interpreter: the agent's modules and a vff-com planner load neither mpc's casadi
+    nor orca's pyrvo (about 16 MB of every agent process); asking for mpc then loads it."""
+    code = (
+        "import sys, agents.runtime\n"
+        "from agents.planning import make_planner, planner_names\n"
+        "make_planner({'name': 'vff-com'})\n"
+        "print(sorted(m for m in ('casadi', 'pyrvo', 'scipy', 'agents.planning.mpc') if m in sys.modules))\n"
+        "print(len(planner_names()))\n"
+        "make_planner({'name': 'mpc'})\n"
+        "print('casadi' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split("\n")[:3] == ["[]", str(len(PLANNER_MODULES)), "True"]
 
 
 # --- danger level ---------------------------------------------------------------------------------

@@ -9,8 +9,11 @@ J. Borenstein, Y. Koren, "Real-time obstacle avoidance for fast mobile robots", 
 Every planner is a frozen dataclass holding parameters only, registered by name with
 ``@register("...")``; per-tick data goes through ``plan(view) -> Plan``. ``make_planner(spec)``
 builds one from a plain mapping ``{"name": ..., **params}`` and refuses unknown names, unknown
-parameters (with the nearest valid spelling), wrong types and out-of-range values. The registry is
-one module-level dict, filled once at import by the decorators and never mutated afterwards.
+parameters (with the nearest valid spelling), wrong types and out-of-range values. Every name is
+known up front (``PLANNER_MODULES``: name -> the module that registers it), but a planner's module
+is imported only on first use, so an agent holds only the planner it runs (mpc's casadi and orca's
+pyrvo add about 16 MB to a process). The registry is one module-level dict that each module's
+decorators add to once, on that module's import, and that nothing else mutates.
 
 Shared parameters (``PlannerParams``) on every planner: ``k_att``, ``k_rep``, ``alpha``,
 ``d_min``, ``d_max`` [paper: the dissertation's Tables 1-8 give K_rep 1.5-2, K_att 1, α 0,
@@ -41,11 +44,13 @@ continuous at d_max for α > 0; for α = 0 it is the constant 1 everywhere insid
 from __future__ import annotations
 
 import difflib
+import importlib
 import math
 import types
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, is_dataclass
+from types import MappingProxyType
 from typing import Any, Literal, Protocol, TypeVar, overload
 
 import numpy as np
@@ -221,16 +226,36 @@ def _describe(hint: Any) -> str:
 
 # --- registry -------------------------------------------------------------------------------------
 
+# Every planner name and the module whose ``@register`` defines it, imported on first use
+# (tests/test_planners.py checks that importing each module registers exactly its names here).
+PLANNER_MODULES: Mapping[str, str] = MappingProxyType(
+    {
+        "apf": "agents.planning.apf",
+        "dwa": "agents.planning.dwa",
+        "mpc": "agents.planning.mpc",
+        "orca": "agents.planning.orca",
+        "vff": "agents.planning.vff",
+        "vff-90": "agents.planning.vff_90",
+        "vff-com": "agents.planning.vff_com",
+        "vff-com-aux": "agents.planning.vff_com_aux",
+        "vfh+": "agents.planning.vfh_plus",
+        "vfh+d": "agents.planning.vfh_plus_d",
+    }
+)
 _REGISTRY: dict[str, type] = {}
 T = TypeVar("T", bound=type)
 
 
 def register(name: str) -> Callable[[T], T]:
-    """Class decorator: register a planner dataclass under ``name``; a duplicate name is an error."""
+    """Class decorator: register a planner dataclass under ``name``; a duplicate name is an error,
+    and so is a name of ``PLANNER_MODULES`` registered from any module but its own."""
 
     def deco(cls: T) -> T:
         if name in _REGISTRY:
             raise ValueError(f"planner name {name!r} is already registered by {_REGISTRY[name].__name__}")
+        owner = PLANNER_MODULES.get(name, cls.__module__)
+        if owner != cls.__module__:
+            raise ValueError(f"planner name {name!r} is already registered by {owner}")
         if not is_dataclass(cls) or not callable(getattr(cls, "plan", None)):
             raise TypeError(f"planner {name!r}: {cls.__name__} must be a dataclass with a plan(view) method")
         _REGISTRY[name] = cls
@@ -240,15 +265,20 @@ def register(name: str) -> Callable[[T], T]:
 
 
 def planner_names() -> tuple[str, ...]:
-    """Every registered planner name, sorted."""
-    return tuple(sorted(_REGISTRY))
+    """Every planner name, sorted (without importing any planner's module)."""
+    return tuple(sorted({*PLANNER_MODULES, *_REGISTRY}))
 
 
 def planner_class(name: str) -> type:
-    """The class registered under ``name`` (ValueError with a suggestion if unknown)."""
+    """The class registered under ``name``, importing its module on first use (ValueError with a
+    suggestion if unknown)."""
+    if name not in _REGISTRY and name in PLANNER_MODULES:
+        importlib.import_module(PLANNER_MODULES[name])
     if name not in _REGISTRY:
-        known = ", ".join(planner_names())
-        raise ValueError(f"unknown planner {name!r}{_hint(name, _REGISTRY)} (known: {known})")
+        known = planner_names()
+        if name in PLANNER_MODULES:  # a stale table: the module no longer registers this name
+            raise ValueError(f"planner {name!r}: {PLANNER_MODULES[name]} does not register it")
+        raise ValueError(f"unknown planner {name!r}{_hint(name, known)} (known: {', '.join(known)})")
     return _REGISTRY[name]
 
 
