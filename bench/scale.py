@@ -1,11 +1,17 @@
 """Scale benchmark: N robots swapping sides (bench/swarm.py), every agent its own process, at
 --speed max. Per run: ticks/s, real-time factor (dt 0.1 s), launch-to-first-tick time, peak
-RSS of the world and of the agents, and the world's per-tick split (sense, wait, physics).
+RSS of the world and of the agents, their peak private memory, and the world's per-tick split
+(sense, wait, physics).
+
+RSS counts every resident page a process maps, the libraries' pages (numpy, Zenoh, Python) and
+Zenoh's shared-memory pool that every process of the run shares as well; private memory (the
+private clean and dirty pages of ``/proc/PID/smaps_rollup``) is what one more agent adds.
 
     .venv/bin/python bench/scale.py --n 10 30                        # this tree
     .venv/bin/python bench/scale.py --n 10 30 --against /tmp/base    # and another tree, interleaved
     .venv/bin/python bench/scale.py --sensing --n 10 30 100 --against /tmp/base   # in-process sensing
     .venv/bin/python bench/scale.py --intake --n 10 30 100 --against /tmp/base    # command decoding
+    .venv/bin/python bench/scale.py --n 10 --zenoh-config Z.json5   # every process starts from Z
 
 With ``--against DIR`` (an older checkout, e.g. ``git archive COMMIT | tar -x -C DIR``) each N
 runs the two trees alternately, ``--repeat`` times each, in one invocation: on a shared, loaded
@@ -40,6 +46,8 @@ class Figures:
     launch_s: float  # launcher start to the world's first tick [s]
     world_rss_mb: float  # peak resident set of the world process [MB]
     agent_rss_mb: float  # mean over agents of each one's peak resident set [MB]
+    world_private_mb: float  # peak private (unshared) memory of the world process [MB]
+    agent_private_mb: float  # mean over agents of each one's peak private memory [MB]
     sense_us: float  # world time per tick [us]: sensors, cameras, packing, publishing
     wait_us: float  # waiting for every command (agents' pipelines and messaging)
     physics_us: float  # physics and metrics
@@ -57,15 +65,31 @@ def _rss_mb(pid: int) -> float:
     return 0.0
 
 
-def child(toml: str, out: str) -> None:
+def _private_mb(pid: int) -> float:
+    """Private_Clean + Private_Dirty of ``/proc/PID/smaps_rollup`` [MB] (0 when unreadable)."""
+    kb = 0
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith(("Private_Clean:", "Private_Dirty:")):
+                    kb += int(line.split()[1])
+    except OSError:
+        pass
+    return kb / 1024
+
+
+def child(toml: str, out: str, zenoh_config: str = "") -> None:
     """Run once with whatever ``experiments`` the path gives (this tree or ``--against``'s)."""
     from experiments import launcher
     from world.scenario import load_scenario
 
     scenario = load_scenario(toml)
-    req = launcher.RunRequest(source=toml, out=Path(out))
+    req = launcher.RunRequest(
+        source=toml, out=Path(out), zenoh_config=Path(zenoh_config) if zenoh_config else None
+    )
     launch = launcher.Launch(req, scenario)
     peaks: dict[str, float] = {}
+    private: dict[str, float] = {}
     first: list[float] = []
     done = threading.Event()
 
@@ -73,6 +97,7 @@ def child(toml: str, out: str) -> None:
         while not done.wait(0.5):
             for name, p in list(launch.procs.items()):
                 peaks[name] = max(peaks.get(name, 0.0), _rss_mb(p.pid))
+                private[name] = max(private.get(name, 0.0), _private_mb(p.pid))
 
     t0 = time.monotonic()
     threading.Thread(target=sample, daemon=True).start()
@@ -86,6 +111,7 @@ def child(toml: str, out: str) -> None:
     if outcome.status != 0 or outcome.result is None:
         raise SystemExit(f"run failed: {outcome.message}")
     agents = [v for k, v in peaks.items() if k.startswith("agent-")]
+    own = [v for k, v in private.items() if k.startswith("agent-")]
     print(
         json.dumps(
             {
@@ -93,6 +119,8 @@ def child(toml: str, out: str) -> None:
                 "launch_s": first[0] if first else float("nan"),
                 "world_rss_mb": peaks.get("world", 0.0),
                 "agent_rss_mb": statistics.fmean(agents) if agents else 0.0,
+                "world_private_mb": private.get("world", 0.0),
+                "agent_private_mb": statistics.fmean(own) if own else 0.0,
             }
         )
     )
@@ -209,11 +237,12 @@ def intake(trees: list[Path], ns: list[int], repeat: int) -> None:
             )
 
 
-def measure(tree: Path, toml: Path, n: int) -> Figures:
+def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) -> Figures:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     with tempfile.TemporaryDirectory() as d:
+        zc = [str(zenoh_config.resolve())] if zenoh_config else []
         p = subprocess.run(
-            [sys.executable, str(HERE / "scale.py"), "--child", str(toml), d],
+            [sys.executable, str(HERE / "scale.py"), "--child", str(toml), d, *zc],
             cwd=tree,
             env=env,
             capture_output=True,
@@ -234,6 +263,8 @@ def measure(tree: Path, toml: Path, n: int) -> Figures:
         launch_s=got["launch_s"],
         world_rss_mb=got["world_rss_mb"],
         agent_rss_mb=got["agent_rss_mb"],
+        world_private_mb=got["world_private_mb"],
+        agent_private_mb=got["agent_private_mb"],
         sense_us=tm["sense"],
         wait_us=tm["wait"],
         physics_us=tm["physics"],
@@ -250,7 +281,8 @@ def main() -> None:
     ap.add_argument("--json", type=Path, help="write every run's figures here")
     ap.add_argument("--sensing", action="store_true", help="only the world's sensing phase, in-process")
     ap.add_argument("--ticks", type=int, default=60, help="--sensing: ticks per run")
-    ap.add_argument("--child", nargs=2, metavar=("TOML", "OUT"), help=argparse.SUPPRESS)
+    ap.add_argument("--zenoh-config", type=Path, help="a Zenoh JSON5 file every process of a run starts from")
+    ap.add_argument("--child", nargs="+", metavar="TOML OUT [ZENOH]", help=argparse.SUPPRESS)
     ap.add_argument("--intake", action="store_true", help="only the world's command decoding, in-process")
     ap.add_argument("--child-sense", nargs=2, metavar=("TOML", "TICKS"), help=argparse.SUPPRESS)
     ap.add_argument("--child-intake", type=int, metavar="N", help=argparse.SUPPRESS)
@@ -285,6 +317,8 @@ def main() -> None:
         "launch_s",
         "worldMB",
         "agentMB",
+        "worldPvMB",
+        "agentPvMB",
         "sense_us",
         "wait_us",
         "phys_us",
@@ -296,7 +330,7 @@ def main() -> None:
             toml = swarm.write(n, Path(d) / f"swarm-{n}.toml", duration=args.duration)
             for _ in range(args.repeat):
                 for tree in reversed(trees):  # the before first, then this tree
-                    f = measure(tree, toml, n)
+                    f = measure(tree, toml, n, args.zenoh_config)
                     runs.append(f)
                     name = "this" if tree == ROOT else "against"
                     vals = (
@@ -307,7 +341,8 @@ def main() -> None:
                         f"{f.realtime_x:.2f}",
                         f"{f.launch_s:.1f}",
                     )
-                    vals += (f"{f.world_rss_mb:.0f}", f"{f.agent_rss_mb:.0f}", f"{f.sense_us:.0f}")
+                    vals += (f"{f.world_rss_mb:.0f}", f"{f.agent_rss_mb:.0f}")
+                    vals += (f"{f.world_private_mb:.0f}", f"{f.agent_private_mb:.0f}", f"{f.sense_us:.0f}")
                     vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
     if args.against:
@@ -324,7 +359,8 @@ def main() -> None:
             print(
                 f"  N={n}: ticks/s x{ratio('ticks_per_s'):.2f}, sense/tick x{ratio('sense_us'):.2f}, "
                 f"wait/tick x{ratio('wait_us'):.2f}, launch x{ratio('launch_s'):.2f}, "
-                f"agent RSS x{ratio('agent_rss_mb'):.2f}"
+                f"agent RSS x{ratio('agent_rss_mb'):.2f} (private x{ratio('agent_private_mb'):.2f}), "
+                f"world RSS x{ratio('world_rss_mb'):.2f} (private x{ratio('world_private_mb'):.2f})"
             )
     if args.json:
         args.json.write_text(json.dumps([asdict(f) for f in runs], indent=1))
