@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
+
+from support import rasteirinho
 
 from experiments.local import run_local
 from experiments.stats import fisher
@@ -26,6 +29,34 @@ def test_people_family_varies_the_people_and_counts_a_collision_per_person() -> 
     assert min(p1) >= 0.2 and max(p1) <= 0.4 and len({round(v, 3) for v in p1}) == len(p1)
     assert sum(v > 0.15 for v in speeds) >= len(speeds) // 2  # most people are faster than the robot
     assert avoided >= len(MEMBERS) // 2  # the measured rate is in docs/fidelity/people (below 90 %)
+
+
+def _touched(overrides: list[str], seeds: range) -> list[bool]:
+    """Per member: did the robot touch a person (people-headon, in process)?"""
+    out = []
+    for seed in seeds:
+        s = load_scenario("people-headon", [*overrides, f"seed={seed}"])
+        a = run_local(s).result["agents"]["a"]
+        out.append(any(k in {m.id for m in s.movers} for k in a["collided_with"]))
+    return out
+
+
+def test_a_view_all_round_is_what_lets_the_robot_keep_clear_of_people(tmp_path: Path) -> None:
+    # The claim (docs/fidelity.md, 100 members each, Fisher p = 0.001): with the Kinect's 57° the
+    # robot turns away, loses the person from view and turns back into them; seeing all round
+    # (the dissertation's simulations' assumption) it keeps clear in >= 90 %. Here its first 30.
+    seeds = range(1, 31)
+    narrow = _touched([], seeds)
+    wide = _touched(["agent_defaults.sensor.fov_deg=360"], seeds)
+    assert len(wide) - sum(wide) >= 0.9 * len(wide)  # >= 90 % kept clear of every person
+    assert sum(narrow) > sum(wide)  # the control touches more (significant at 100 members)
+    # one member over real processes: the same trajectory as in process
+    args = ["run", "people-headon", "--quiet", "--seed", "1", "--set", "agent_defaults.sensor.fov_deg=360"]
+    r = rasteirinho(*args, out=tmp_path / "p")
+    assert r.status == 0, r.stderr
+    assert r.result is not None
+    local = load_scenario("people-headon", ["agent_defaults.sensor.fov_deg=360", "seed=1"])
+    assert r.result["trajectory_sha256"] == run_local(local).result["trajectory_sha256"]
 
 
 def test_generated_minima_are_seeded_valid_and_put_the_goal_behind() -> None:
