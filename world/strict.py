@@ -5,11 +5,21 @@ with the key path, every unknown key (with a did-you-mean), missing key, value o
 and non-finite number; then the dataclass's own checks run, their `FieldError`s placed at the
 same path. `plain` is the inverse: ``build(Scenario, plain(s), "", file) == s``.
 
-Why not a conversion library: ``msgspec.convert`` (0.23) ignores unknown keys of a dataclass (only
-a ``msgspec.Struct`` can forbid them) and reports every failure as a text
-``... - at `$.world.dt```, so the key path and the did-you-mean would have to be parsed back out
-of its message, and it accepts ``inf``; the specs' hand-written rules (the agent merge, the flat
-link tables, ``inf`` written as ``None``) would stay as they are. This walk is the smaller code.
+Why not a conversion library: ``msgspec.convert`` (0.23) ignores unknown keys of a dataclass (only a
+``msgspec.Struct`` can forbid them) and reports every failure as a text ``... - at `$.world.dt```,
+so the key path and the did-you-mean would have to be parsed back out of its message, and it accepts
+``inf``. pydantic 2.14 (``TypeAdapter`` on these dataclasses) was built in full: it met the error
+contract (every bad-input test, and the same line as this walk for 20,000 single-key mutations of
+the built-ins) but was not smaller: 296 lines of code (no comments, docstrings or blank lines) to
+284. Its config cannot be given to a dataclass's adapter and its strict mode refuses a dict for a
+dataclass and a list for a tuple, so its core schema had to be rewritten (int, float, str and bool
+strict, unknown keys refused, ``None`` and ``inf`` for the fields whose default is ``inf``,
+parameter tables to FrozenMap, an override's partial link); its errors name fields, not TOML keys,
+have no did-you-mean, list an unknown key after the other errors and show a short array as a missing
+element, so a resolver from its ``loc`` to the type hint and a translator took the walk's place; and
+the TOML shapes (the agent merge, the flat link tables, ``from``) still needed steps of their own.
+It also cost every process that loads a scenario about 150 ms (its import, 50 to 200 ms, and the
+schema build, about 60 ms), against warm loads of the built-ins about twice as fast.
 """
 
 from __future__ import annotations
