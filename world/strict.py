@@ -208,15 +208,13 @@ def _check_keys(data: Mapping[str, Any], valid: Sequence[str], path: str, file: 
             raise ScenarioError(file, key_path(path, name), "unknown key", suggest(name, valid))
 
 
-def _fields(
-    cls: type, data: Mapping[str, Any], path: str, file: str, extra: Sequence[str] = ()
-) -> dict[str, Any]:
+def _fields(cls: type, data: Mapping[str, Any], path: str, file: str) -> dict[str, Any]:
     """Typed constructor arguments of dataclass `cls` from the table `data`, refusing unknown keys
-    (except `extra`, handled by the caller) and reporting missing required ones."""
+    and reporting missing required ones."""
     hints = _hints(cls)
     fields = [f for f in dataclasses.fields(cls) if f.init]
     keys = [toml_key(cls, f.name) for f in fields]
-    _check_keys(data, [*keys, *extra], path, file)
+    _check_keys(data, keys, path, file)
     kwargs: dict[str, Any] = {}
     for f, key in zip(fields, keys, strict=True):
         if key in data:
@@ -280,9 +278,8 @@ def _build_topic(data: Mapping[str, Any], path: str, file: str) -> TopicSpec:
         raise ScenarioError(
             file, key_path(path, "link"), "unknown key", f"write the link fields in {path} itself"
         )
-    kwargs = _fields(
-        TopicSpec, {k: v for k, v in data.items() if k not in _LINK_KEYS}, path, file, extra=_LINK_KEYS
-    )
+    _check_keys(data, ["rate", *_LINK_KEYS], path, file)  # not "link": the table is flat
+    kwargs = _fields(TopicSpec, {k: v for k, v in data.items() if k not in _LINK_KEYS}, path, file)
     kwargs["link"] = _construct(LinkSpec, _link_fields(data, path, file), path, file)
     return _construct(TopicSpec, kwargs, path, file)
 
