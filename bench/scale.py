@@ -150,13 +150,15 @@ def child_sense(toml: str, ticks: int) -> None:
         split["total"] += clock() - t0
         if batched:  # the parts again, on a copy of nothing: timing only (streams advance)
             poses = [sim.poses[a] for a in ids]
+            batch = sim._batch
+            assert batch is not None  # sense_all made it
             t1 = clock()
             for a in ids:
                 sim.readings(a)
             t2 = clock()
-            sim._batch.depths(sim, poses)
+            batch.depths(sim, poses)
             t3 = clock()
-            sim._batch._range_rows(poses)
+            batch._range_rows(poses)
             t4 = clock()
             split["readings"] += t2 - t1
             split["cameras"] += t3 - t2
@@ -333,7 +335,7 @@ def main() -> None:
                     f = measure(tree, toml, n, args.zenoh_config)
                     runs.append(f)
                     name = "this" if tree == ROOT else "against"
-                    vals = (
+                    vals: tuple[object, ...] = (
                         name,
                         f.n,
                         f.ticks,
