@@ -258,7 +258,7 @@ class SensorSpec:
     max_range: float = 2.7  # readings beyond are dropped [m]
     min_range: float = 0.5  # readings below are dropped [m]
     hold_time: float = 1.0  # nearest point held after it leaves the view [s]; 0 disables the hold
-    track: bool = False  # the held point moves on at its estimated velocity (ours; the dissertation's is fixed)
+    track: bool = False  # the held point moves at its estimated velocity (ours; the sources hold it still)
     share_points: int = 8  # most points of the seen obstacle's visible face sent to peers; 1: the nearest [-]
     shared_hold: float | None = None  # a peer's shared obstacle is kept this long after it was seen [s];
     # None: hold_time (a shared point is held like one's own)
