@@ -17,7 +17,6 @@ Everything here is a pure function of values.
 
 from __future__ import annotations
 
-import difflib
 import math
 import warnings
 from collections.abc import Mapping
@@ -70,6 +69,8 @@ def make_controller(params: Mapping[str, object]) -> ControllerParams:
     values: dict[str, float] = {}
     for key, value in params.items():
         if key not in known:
+            import difflib  # here: only the error needs it, not every agent's start-up
+
             near = difflib.get_close_matches(str(key), known, n=1)
             hint = f"; did you mean {near[0]!r}?" if near else ""
             raise ValueError(f"unknown controller parameter {key!r}{hint} (known: {', '.join(known)})")

@@ -20,7 +20,6 @@ import hashlib
 import json
 import os
 import stat
-import tempfile
 import threading
 from collections.abc import Mapping
 from pathlib import Path
@@ -74,6 +73,8 @@ def _save(km: Any, path: Path) -> None:
         arrays[f"c{c.index}_center"] = np.array(c.center, dtype=np.float64)
         arrays[f"c{c.index}_border"] = np.array(c.border)
         arrays[f"c{c.index}_nearest_flat"] = c.nearest_flat
+    import tempfile  # here: only writing needs it, and agents mostly read what the world wrote
+
     fd, tmp = tempfile.mkstemp(prefix=".knownmap-", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:

@@ -43,7 +43,6 @@ continuous at d_max for α > 0; for α = 0 it is the constant 1 everywhere insid
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import math
 import types
@@ -302,5 +301,7 @@ def make_planner(spec: Mapping[str, object]) -> Planner:
 
 
 def _hint(word: str, options: typing.Iterable[str]) -> str:
+    import difflib  # here: only an error needs it, not every agent's start-up
+
     near = difflib.get_close_matches(word, list(options), n=1)
     return f"; did you mean {near[0]!r}?" if near else ""
