@@ -113,6 +113,7 @@ class Fate:
 
 _DROPPED = Fate(False, 0, 0, "dropped")
 _OUT_OF_RANGE = Fate(False, 0, 0, "out-of-range")
+_ON_TIME = Fate(True, 0, 1, "delivered")
 
 
 def _stable_hash(text: str) -> int:
@@ -156,6 +157,12 @@ class Link:
         self._dup: list[float] = []
         self._i = _BLOCK  # index into the current block; forces a refill on the first call
         self._delivered: dict[tuple[int, int], Fate] = {}
+        # A link that never drops, delays or duplicates decides every message alike: its draws
+        # would change nothing, and the generator is this link's alone, so it takes none.
+        self._lossless = (
+            self._k >= 1.0 and self._h >= 1.0 and spec.delay == 0.0 and spec.jitter == 0.0
+            and spec.duplicate <= 0.0
+        )
 
     def _refill(self) -> None:
         u = self._rng.random((_BLOCK, DRAWS_PER_FATE))  # [0, 1)
@@ -186,6 +193,8 @@ class Link:
         The Gilbert-Elliott chain advances on every call, in range or not: the channel state is
         a property of the medium, not of the geometry.
         """
+        if self._lossless:
+            return _OUT_OF_RANGE if distance > self.spec.range else _ON_TIME
         if self._i >= _BLOCK:
             self._refill()
         i = self._i

@@ -266,3 +266,27 @@ def test_delay_queue_late_pop_releases_everything_due_in_order() -> None:
     assert [x["id"] for x in q.pop_due(8)] == [2, 1, 3]
     assert len(q) == 1
     assert q.pop_due(8) == []
+
+
+@pytest.mark.parametrize(
+    ("spec", "lossless"),
+    [
+        (LinkSpec(), True),
+        (LinkSpec(model="bernoulli", loss=0.0, range=3.0), True),
+        (LinkSpec(model="bernoulli", loss=0.0, delay=0.1), False),
+        (LinkSpec(model="bernoulli", loss=0.0, duplicate=0.1), False),
+        (LinkSpec(model="gilbert-elliott", p=0.2, r=0.3, h=0.5), False),
+    ],
+)
+def test_a_link_that_never_loses_decides_without_drawing_what_drawing_decides(
+    spec: LinkSpec, lossless: bool
+) -> None:
+    fast = Link(spec, 7, "a", "b", "pose", 0.1)
+    slow = Link(spec, 7, "a", "b", "pose", 0.1)
+    slow._lossless = False  # the general path: draws, then decides
+    distances = [0.5 * (i % 9) for i in range(3000)]  # in and out of a 3 m range
+    assert [fast.fate(i, d) for i, d in enumerate(distances)] == [
+        slow.fate(i, d) for i, d in enumerate(distances)
+    ]
+    assert fast._lossless == lossless
+    assert (fast._move == []) == lossless  # a lossless link never drew its uniforms
