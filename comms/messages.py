@@ -231,6 +231,7 @@ def _check_int(v: Any, field: str) -> int:
     _fail(field, "int", v)
 
 
+@functools.cache  # one check per type: the fast decoder recognises it (_INLINE)
 def _simple(t: type) -> Check:
     def check(v: Any, field: str) -> Any:
         if type(v) is t:
@@ -288,10 +289,19 @@ def _checker(t: Any) -> Check:
         return check_tuple
     if origin is dict:
         value = _checker(args[1])
+        ints, floats = value is _check_int, value is _check_float
 
         def check_dict(v: Any, f: str) -> dict[str, Any]:
             if type(v) is not dict:
                 _fail(f, "map", v)
+            # the common cases (a Sense's watermarks and ranges): str keys, int or finite float
+            # values (x - x is 0.0 only for a finite float), checked with no call per entry
+            if ints and not [k for k, x in v.items() if type(k) is not str or type(x) is not int]:
+                return dict(v)
+            if floats and not [
+                k for k, x in v.items() if type(k) is not str or type(x) is not float or x - x != 0.0
+            ]:
+                return dict(v)
             out = {}
             for key, x in v.items():
                 if type(key) is not str:
@@ -315,9 +325,10 @@ class _Schema:
     required: frozenset[str]
     names: frozenset[str] = frozenset()  # every field
     pairs: tuple[tuple[str, Check], ...] = ()  # (field, its check), in field order
+    fast: Callable[[dict[str, Any]], Any] | None = None  # see _fast
 
 
-def _schema(cls: type) -> _Schema:
+def _schema(cls: type, fast: bool = False) -> _Schema:
     hints = typing.get_type_hints(cls, globalns={**vars(sys.modules[cls.__module__]), "Json": Any})
     fs = [f for f in dataclasses.fields(cls)]
     required = frozenset(
@@ -325,7 +336,50 @@ def _schema(cls: type) -> _Schema:
     )
     names = tuple(f.name for f in fs)
     checks = tuple(_checker(hints[f.name]) for f in fs)
-    return _Schema(cls, names, checks, required, frozenset(names), tuple(zip(names, checks, strict=True)))
+    pairs = tuple(zip(names, checks, strict=True))
+    return _Schema(cls, names, checks, required, frozenset(names), pairs, _fast(cls, pairs) if fast else None)
+
+
+# the checks the fast decoder writes out inline, by the name of their type
+_INLINE = {_check_int: "int", _check_float: "float", **{_simple(t): t.__name__ for t in (str, bool, bytes)}}
+
+
+def _fast(cls: type, pairs: tuple[tuple[str, Check], ...]) -> Callable[[dict[str, Any]], Any]:
+    """The decoder of ``cls`` for the common case, a body with exactly its fields, generated
+    as one function (as ``dataclasses`` generates ``__init__``): int, float, str, bool and bytes
+    fields are checked inline, any other field by its check. It returns None as soon as an
+    inline field is not of its type (or a float is not finite), and the general path then
+    names that field exactly as before, so what is accepted, what it decodes to and every
+    error are unchanged; only a good message costs fewer calls. A slots class without
+    ``__post_init__`` is filled through its slots (``__init__`` would set the same fields)."""
+    env: dict[str, Any] = {"_cls": cls, "_new": object.__new__}
+    body = []
+    for i, (name, chk) in enumerate(pairs):
+        v, kind = f"v{i}", _INLINE.get(chk)
+        body.append(f"{v} = b[{name!r}]")
+        if kind == "float":  # v - v is 0.0 for every finite float, NaN otherwise; ints convert
+            body.append(f"if type({v}) is not float:")
+            body.append(f"    if type({v}) is not int: return None")
+            body.append(f"    {v} = float({v})")
+            body.append(f"elif {v} - {v} != 0.0: return None")
+        elif kind in ("int", "str", "bool", "bytes"):
+            body.append(f"if type({v}) is not {kind}: return None")
+        else:
+            env[f"_c{i}"] = chk
+            body.append(f"{v} = _c{i}({v}, {name!r})")
+    values = [f"v{i}" for i in range(len(pairs))]
+    if "__slots__" in cls.__dict__ and not hasattr(cls, "__post_init__"):
+        body.append("o = _new(_cls)")
+        for i, (name, _) in enumerate(pairs):
+            env[f"_s{i}"] = getattr(cls, name).__set__  # the slot's descriptor
+            body.append(f"_s{i}(o, v{i})")
+        body.append("return o")
+    else:
+        body.append(f"return _cls({', '.join(values)})")
+    src = "def fast(b):\n" + "".join(f"    {line}\n" for line in body)
+    exec(compile(src, f"<comms.messages fast decoder of {cls.__name__}>", "exec"), env)
+    fast: Callable[[dict[str, Any]], Any] = env["fast"]
+    return fast
 
 
 @functools.cache
@@ -350,7 +404,7 @@ def _struct(cls: type) -> Check:
 
 
 _SCHEMAS: dict[str, _Schema] = {
-    c.KIND: _schema(c)
+    c.KIND: _schema(c, fast=True)
     for c in (Sense, Command, Stats, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
 }
 
@@ -396,6 +450,8 @@ def decode(payload: bytes, expect: type[M] | None = None) -> M:
     if version != schema.cls.VERSION or type(version) is not int:
         raise DecodeError("bad-version", f"{kind} version {version!r}, expected {schema.cls.VERSION}")
     if body.keys() == schema.names:  # the common case, every field and nothing else: in order
+        if schema.fast is not None and (msg := schema.fast(body)) is not None:
+            return msg
         return schema.cls(*[chk(body[n], n) for n, chk in schema.pairs])
     extra = body.keys() - schema.names
     if extra:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 
 import msgpack
@@ -161,6 +162,74 @@ def test_random_field_values_raise_only_decode_error(msg: m.Message, field: str,
     except m.DecodeError:
         return
     assert type(out) is type(msg)  # when accepted, it is a well-formed message of that kind
+
+
+def _outcome(payload: bytes) -> object:
+    """What decoding gives: the message, with every field's type, or the error's reason and text."""
+    try:
+        msg = m.decode(payload)
+    except m.DecodeError as e:
+        return (e.reason, str(e))
+    return (repr(msg), [type(getattr(msg, f.name)) for f in dataclasses.fields(msg)])
+
+
+def _general_outcome(payload: bytes) -> object:
+    """The same through the general path only: every kind's generated fast decoder left out."""
+    saved = dict(m._SCHEMAS)
+    m._SCHEMAS.update({k: dataclasses.replace(s, fast=None) for k, s in saved.items()})
+    try:
+        return _outcome(payload)
+    finally:
+        m._SCHEMAS.update(saved)
+
+
+EDGE_VALUES: list[object] = [
+    *(0, 1, -1, 2**63 - 1, -(2**63), 2**64 - 1, True, False, None),
+    *(0.0, -0.0, 1.5, 1e308, math.inf, -math.inf, math.nan),
+    *("", "a", b"", b"\x00", [], [1.0, 2.0], [1, "a"], [math.nan], {}, {"b": 1}, {"b": 1.5}, {"b": math.inf}),
+    {1: 2},
+]
+
+
+@pytest.mark.parametrize("msg", EXAMPLES, ids=lambda x: x.KIND)
+def test_the_fast_decoder_accepts_refuses_and_names_like_the_general_path(msg: m.Message) -> None:
+    """Every field of every example set to each edge value in turn (and left as it is)."""
+    payloads = [m.encode(msg)]
+    for f in dataclasses.fields(msg):
+        for value in EDGE_VALUES:
+            body = _body(msg)
+            body[f.name] = value
+            payloads.append(msgpack.packb(body, use_bin_type=True))
+    outcomes = [(_outcome(p), _general_outcome(p)) for p in payloads]
+    assert all(fast == general for fast, general in outcomes)
+    assert any(isinstance(fast[1], list) for fast, _ in outcomes[1:])  # some changed values pass
+    assert any(isinstance(fast[1], str) for fast, _ in outcomes)  # and some are refused
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "reason", "where"),
+    [
+        ("ranges", {"b": 1.0, "c": math.inf}, "non-finite", "ranges.c"),
+        ("ranges", {"b": math.nan}, "non-finite", "ranges.b"),
+        ("ranges", {"b": "3"}, "bad-type", "ranges.b"),
+        ("watermarks", {"b": 1, "c": 1.5}, "bad-type", "watermarks.c"),
+        ("watermarks", {"b": True}, "bad-type", "watermarks.b"),
+        ("watermarks", [1], "bad-type", "watermarks"),
+    ],
+)
+def test_a_sense_map_entry_is_refused_by_name(field: str, value: object, reason: str, where: str) -> None:
+    body = _body(EXAMPLES[0])
+    body[field] = value
+    with pytest.raises(m.DecodeError) as e:
+        m.decode(msgpack.packb(body, use_bin_type=True))
+    assert e.value.reason == reason and str(e.value).split(": ")[1].startswith(where)
+
+
+def test_a_sense_map_of_ints_for_floats_decodes_to_floats() -> None:
+    body = _body(EXAMPLES[0])
+    body["ranges"] = {"b": 3, "c": 2.5}
+    ranges = m.decode(msgpack.packb(body, use_bin_type=True), m.Sense).ranges
+    assert ranges == {"b": 3.0, "c": 2.5} and [type(r) for r in ranges.values()] == [float, float]
 
 
 def test_keys_are_under_the_run_prefix() -> None:
