@@ -325,10 +325,9 @@ class _Schema:
     required: frozenset[str]
     names: frozenset[str] = frozenset()  # every field
     pairs: tuple[tuple[str, Check], ...] = ()  # (field, its check), in field order
-    fast: Callable[[dict[str, Any]], Any] | None = None  # see _fast
 
 
-def _schema(cls: type, fast: bool = False) -> _Schema:
+def _schema(cls: type) -> _Schema:
     hints = typing.get_type_hints(cls, globalns={**vars(sys.modules[cls.__module__]), "Json": Any})
     fs = [f for f in dataclasses.fields(cls)]
     required = frozenset(
@@ -336,8 +335,7 @@ def _schema(cls: type, fast: bool = False) -> _Schema:
     )
     names = tuple(f.name for f in fs)
     checks = tuple(_checker(hints[f.name]) for f in fs)
-    pairs = tuple(zip(names, checks, strict=True))
-    return _Schema(cls, names, checks, required, frozenset(names), pairs, _fast(cls, pairs) if fast else None)
+    return _Schema(cls, names, checks, required, frozenset(names), tuple(zip(names, checks, strict=True)))
 
 
 # the checks the fast decoder writes out inline, by the name of their type
@@ -351,7 +349,8 @@ def _fast(cls: type, pairs: tuple[tuple[str, Check], ...]) -> Callable[[dict[str
     inline field is not of its type (or a float is not finite), and the general path then
     names that field exactly as before, so what is accepted, what it decodes to and every
     error are unchanged; only a good message costs fewer calls. A slots class without
-    ``__post_init__`` is filled through its slots (``__init__`` would set the same fields)."""
+    ``__post_init__`` is filled through its slots (``__init__`` would set the same fields).
+    Made on a kind's first decode (``_FAST``): a process compiles only the kinds it hears."""
     env: dict[str, Any] = {"_cls": cls, "_new": object.__new__}
     body = []
     for i, (name, chk) in enumerate(pairs):
@@ -404,9 +403,12 @@ def _struct(cls: type) -> Check:
 
 
 _SCHEMAS: dict[str, _Schema] = {
-    c.KIND: _schema(c, fast=True)
+    c.KIND: _schema(c)
     for c in (Sense, Command, Stats, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
 }
+
+
+_FAST: dict[str, Callable[[dict[str, Any]], Any]] = {}  # kind -> its fast decoder (_fast)
 
 
 def encode(msg: Message) -> bytes:
@@ -450,7 +452,10 @@ def decode(payload: bytes, expect: type[M] | None = None) -> M:
     if version != schema.cls.VERSION or type(version) is not int:
         raise DecodeError("bad-version", f"{kind} version {version!r}, expected {schema.cls.VERSION}")
     if body.keys() == schema.names:  # the common case, every field and nothing else: in order
-        if schema.fast is not None and (msg := schema.fast(body)) is not None:
+        fast = _FAST.get(kind)
+        if fast is None:
+            fast = _FAST[kind] = _fast(schema.cls, schema.pairs)
+        if (msg := fast(body)) is not None:
             return msg
         return schema.cls(*[chk(body[n], n) for n, chk in schema.pairs])
     extra = body.keys() - schema.names

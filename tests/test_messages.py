@@ -174,13 +174,14 @@ def _outcome(payload: bytes) -> object:
 
 
 def _general_outcome(payload: bytes) -> object:
-    """The same through the general path only: every kind's generated fast decoder left out."""
-    saved = dict(m._SCHEMAS)
-    m._SCHEMAS.update({k: dataclasses.replace(s, fast=None) for k, s in saved.items()})
+    """The same through the general path only: every kind's generated fast decoder declining."""
+    saved = dict(m._FAST)
+    m._FAST.update(dict.fromkeys(m._SCHEMAS, lambda body: None))
     try:
         return _outcome(payload)
     finally:
-        m._SCHEMAS.update(saved)
+        m._FAST.clear()
+        m._FAST.update(saved)
 
 
 EDGE_VALUES: list[object] = [
