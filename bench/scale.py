@@ -1,11 +1,13 @@
 """Scale benchmark: N robots swapping sides (bench/swarm.py), every agent its own process, at
 --speed max. Per run: ticks/s, real-time factor (dt 0.1 s), launch-to-first-tick time, peak
-RSS of the world and of the agents, their peak private memory, and the world's per-tick split
-(sense, wait, physics).
+RSS of the world and of the agents, their peak PSS, and the world's per-tick split (sense, wait,
+physics).
 
-RSS counts every resident page a process maps, the libraries' pages (numpy, Zenoh, Python) and
-Zenoh's shared-memory pool that every process of the run shares as well; private memory (the
-private clean and dirty pages of ``/proc/PID/smaps_rollup``) is what one more agent adds.
+RSS counts every resident page a process maps, whole, also the libraries' pages (numpy, Zenoh,
+Python) and Zenoh's shared-memory pool that every process of the run maps too. PSS (``Pss`` of
+``/proc/PID/smaps_rollup``) counts a page shared by k processes as 1/k: the processes' PSS add up
+to the memory the run takes, so an agent's PSS is about what one more agent costs. (Private pages
+alone would not do: a shared-memory page only one process has touched yet counts as private.)
 
     .venv/bin/python bench/scale.py --n 10 30                        # this tree
     .venv/bin/python bench/scale.py --n 10 30 --against /tmp/base    # and another tree, interleaved
@@ -46,8 +48,8 @@ class Figures:
     launch_s: float  # launcher start to the world's first tick [s]
     world_rss_mb: float  # peak resident set of the world process [MB]
     agent_rss_mb: float  # mean over agents of each one's peak resident set [MB]
-    world_private_mb: float  # peak private (unshared) memory of the world process [MB]
-    agent_private_mb: float  # mean over agents of each one's peak private memory [MB]
+    world_pss_mb: float  # peak proportional set size of the world process [MB]
+    agent_pss_mb: float  # mean over agents of each one's peak proportional set size [MB]
     sense_us: float  # world time per tick [us]: sensors, cameras, packing, publishing
     wait_us: float  # waiting for every command (agents' pipelines and messaging)
     physics_us: float  # physics and metrics
@@ -65,17 +67,16 @@ def _rss_mb(pid: int) -> float:
     return 0.0
 
 
-def _private_mb(pid: int) -> float:
-    """Private_Clean + Private_Dirty of ``/proc/PID/smaps_rollup`` [MB] (0 when unreadable)."""
-    kb = 0
+def _pss_mb(pid: int) -> float:
+    """``Pss`` of ``/proc/PID/smaps_rollup`` [MB] (0 when unreadable)."""
     try:
         with open(f"/proc/{pid}/smaps_rollup") as f:
             for line in f:
-                if line.startswith(("Private_Clean:", "Private_Dirty:")):
-                    kb += int(line.split()[1])
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) / 1024
     except OSError:
         pass
-    return kb / 1024
+    return 0.0
 
 
 def child(toml: str, out: str, zenoh_config: str = "") -> None:
@@ -89,7 +90,7 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
     )
     launch = launcher.Launch(req, scenario)
     peaks: dict[str, float] = {}
-    private: dict[str, float] = {}
+    pss: dict[str, float] = {}
     first: list[float] = []
     done = threading.Event()
 
@@ -97,7 +98,7 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
         while not done.wait(0.5):
             for name, p in list(launch.procs.items()):
                 peaks[name] = max(peaks.get(name, 0.0), _rss_mb(p.pid))
-                private[name] = max(private.get(name, 0.0), _private_mb(p.pid))
+                pss[name] = max(pss.get(name, 0.0), _pss_mb(p.pid))
 
     t0 = time.monotonic()
     threading.Thread(target=sample, daemon=True).start()
@@ -111,7 +112,7 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
     if outcome.status != 0 or outcome.result is None:
         raise SystemExit(f"run failed: {outcome.message}")
     agents = [v for k, v in peaks.items() if k.startswith("agent-")]
-    own = [v for k, v in private.items() if k.startswith("agent-")]
+    shares = [v for k, v in pss.items() if k.startswith("agent-")]
     print(
         json.dumps(
             {
@@ -119,8 +120,8 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
                 "launch_s": first[0] if first else float("nan"),
                 "world_rss_mb": peaks.get("world", 0.0),
                 "agent_rss_mb": statistics.fmean(agents) if agents else 0.0,
-                "world_private_mb": private.get("world", 0.0),
-                "agent_private_mb": statistics.fmean(own) if own else 0.0,
+                "world_pss_mb": pss.get("world", 0.0),
+                "agent_pss_mb": statistics.fmean(shares) if shares else 0.0,
             }
         )
     )
@@ -265,8 +266,8 @@ def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) ->
         launch_s=got["launch_s"],
         world_rss_mb=got["world_rss_mb"],
         agent_rss_mb=got["agent_rss_mb"],
-        world_private_mb=got["world_private_mb"],
-        agent_private_mb=got["agent_private_mb"],
+        world_pss_mb=got["world_pss_mb"],
+        agent_pss_mb=got["agent_pss_mb"],
         sense_us=tm["sense"],
         wait_us=tm["wait"],
         physics_us=tm["physics"],
@@ -319,8 +320,8 @@ def main() -> None:
         "launch_s",
         "worldMB",
         "agentMB",
-        "worldPvMB",
-        "agentPvMB",
+        "worldPssMB",
+        "agentPssMB",
         "sense_us",
         "wait_us",
         "phys_us",
@@ -344,7 +345,7 @@ def main() -> None:
                         f"{f.launch_s:.1f}",
                     )
                     vals += (f"{f.world_rss_mb:.0f}", f"{f.agent_rss_mb:.0f}")
-                    vals += (f"{f.world_private_mb:.0f}", f"{f.agent_private_mb:.0f}", f"{f.sense_us:.0f}")
+                    vals += (f"{f.world_pss_mb:.0f}", f"{f.agent_pss_mb:.0f}", f"{f.sense_us:.0f}")
                     vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
     if args.against:
@@ -361,8 +362,8 @@ def main() -> None:
             print(
                 f"  N={n}: ticks/s x{ratio('ticks_per_s'):.2f}, sense/tick x{ratio('sense_us'):.2f}, "
                 f"wait/tick x{ratio('wait_us'):.2f}, launch x{ratio('launch_s'):.2f}, "
-                f"agent RSS x{ratio('agent_rss_mb'):.2f} (private x{ratio('agent_private_mb'):.2f}), "
-                f"world RSS x{ratio('world_rss_mb'):.2f} (private x{ratio('world_private_mb'):.2f})"
+                f"agent RSS x{ratio('agent_rss_mb'):.2f} (PSS x{ratio('agent_pss_mb'):.2f}), "
+                f"world RSS x{ratio('world_rss_mb'):.2f} (PSS x{ratio('world_pss_mb'):.2f})"
             )
     if args.json:
         args.json.write_text(json.dumps([asdict(f) for f in runs], indent=1))
