@@ -12,7 +12,9 @@ interrupted), and the ratio of the best children:
 - ``intake``: ``Inbox.on_sample`` (key parsing, strict decode, plausibility, sequence
   bookkeeping) plus its share of ``Inbox.drain``;
 - ``decode``: ``messages.decode`` of the same payloads alone;
-- ``guard``: ``Guard.peer`` of the decoded messages alone.
+- ``guard``: ``Guard.peer`` of the decoded messages alone;
+- ``sense``: ``messages.decode`` of r000's own ``Sense``, per tick (its watermarks and ranges
+  name every peer).
 
     .venv/bin/python bench/peer_intake.py --n 30                       # this tree
     .venv/bin/python bench/peer_intake.py --n 10 30 --against /tmp/base  # and another, interleaved
@@ -31,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -60,7 +63,7 @@ def record(n: int, ticks: int, out: Path) -> dict[str, Any]:
 
     from comms import messages
     from comms.schema import AgentSetup, KnownMap
-    from experiments.local import run_local
+    from experiments import local
     from world.scenario import agent_config, load_scenario
     from world.sim import Sim
 
@@ -71,14 +74,25 @@ def record(n: int, ticks: int, out: Path) -> dict[str, Any]:
     setup = AgentSetup.from_wire(agent_config(scenario, me))
     config = messages.encode(messages.Config(agent=setup.to_wire(), map=known.to_wire()))
     per_tick: list[list[tuple[str, str, bytes]]] = []
+    senses: list[bytes] = []
+
+    class Recording(Sim):  # keeps what the world publishes to r000 each tick
+        def sense_all(self, watermarks: Mapping[str, int]) -> list[bytes]:
+            payloads = super().sense_all(watermarks)
+            senses.append(payloads[0])
+            return payloads
 
     def on_tick(_sim: object, outs: dict[str, Any]) -> None:
         per_tick.append(
             [(m.KIND, a, messages.encode(m)) for a in sorted(outs) if a != me for m in outs[a].net]
         )
 
-    run_local(scenario, on_tick)
-    return {"me": me, "config": config, "ticks": per_tick}
+    local.Sim = Recording  # type: ignore[misc]
+    try:
+        local.run_local(scenario, on_tick)
+    finally:
+        local.Sim = Sim  # type: ignore[misc]
+    return {"me": me, "config": config, "ticks": per_tick, "senses": senses}
 
 
 def child(path: str, rounds: int) -> None:
@@ -110,7 +124,8 @@ def child(path: str, rounds: int) -> None:
         marks.append(wm)
     count = len(payloads)
     clock = time.perf_counter
-    best = {"intake": float("inf"), "decode": float("inf"), "guard": float("inf")}
+    senses = rec["senses"]
+    best = dict.fromkeys(("intake", "decode", "guard", "sense"), float("inf"))
     for _ in range(rounds):
         inbox = Inbox(me, config.peers, guard)
         inbox.start({p: -1 for p in config.peers})
@@ -126,9 +141,13 @@ def child(path: str, rounds: int) -> None:
         for m in decoded:
             guard.peer(m)
         t3 = clock()
+        for b in senses:
+            messages.decode(b, messages.Sense)
+        t4 = clock()
         assert not inbox.rejected, inbox.rejected  # every message is a good one
         for key, dt in (("intake", t1 - t0), ("decode", t2 - t1), ("guard", t3 - t2)):
             best[key] = min(best[key], dt / count * 1e6)
+        best["sense"] = min(best["sense"], (t4 - t3) / len(senses) * 1e6)
     print(json.dumps({"messages": count, **best}))
 
 
@@ -146,7 +165,8 @@ def main() -> None:
         return
     sys.path.insert(0, str(ROOT))
     trees = [ROOT] + ([args.against.resolve()] if args.against else [])
-    print(f"{'tree':>8} {'N':>4} {'msgs':>6} {'intake_us':>10} {'decode_us':>10} {'guard_us':>10}")
+    heads = " ".join(f"{h:>10}" for h in ("intake_us", "decode_us", "guard_us", "sense_us"))
+    print(f"{'tree':>8} {'N':>4} {'msgs':>6} {heads}")
     with tempfile.TemporaryDirectory() as d:
         for n in args.n:
             path = Path(d) / f"peers-{n}.pkl"
@@ -172,12 +192,12 @@ def main() -> None:
                     r = json.loads(p.stdout.strip().splitlines()[-1])
                     got[tree].append(r)
                     name = "this" if tree == ROOT else "against"
-                    cols = f"{r['intake']:10.2f} {r['decode']:10.2f} {r['guard']:10.2f}"
+                    cols = " ".join(f"{r[k]:10.2f}" for k in ("intake", "decode", "guard", "sense"))
                     print(f"{name:>8} {n:4d} {r['messages']:6d} {cols}", flush=True)
             if len(trees) > 1:
                 ratios = ", ".join(
                     f"{k} x{min(r[k] for r in got[ROOT]) / min(r[k] for r in got[trees[1]]):.2f}"
-                    for k in ("intake", "decode", "guard")
+                    for k in ("intake", "decode", "guard", "sense")
                 )
                 print(f"  N={n}: this / against, best of {args.repeat} children: {ratios}")
 
