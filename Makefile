@@ -12,6 +12,9 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[test]'
+	@# bytecode once: every agent process would otherwise compile our modules at start-up when
+	@# PYTHONDONTWRITEBYTECODE is set (launch at N = 30: x0.85); a stale .pyc is simply not used
+	$(BIN)/python -m compileall -q agents comms world viz experiments >/dev/null
 	touch $(STAMP)
 
 setup: $(STAMP)

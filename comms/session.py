@@ -71,7 +71,8 @@ def make_config(
     access: str | Path | None = None,
     connect_timeout: float | None = None,
 ) -> zenoh.Config:
-    """A Zenoh config with only what we ask for: no multicast scouting, no default listeners.
+    """A Zenoh config with only what we ask for: no multicast scouting, no default listeners, no
+    shared memory.
 
     ``config_file`` is any Zenoh JSON5 config to start from (TLS, say); ``access`` a JSON file
     written by :func:`write_credentials`, laid over it key by key. With ``connect``, opening
@@ -82,6 +83,9 @@ def make_config(
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(multicast))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    # No shared-memory transport: our messages are small (a Sense is a few kB), and Zenoh's 16 MB
+    # pool is mapped into every process (agents 88 -> 70 MB RSS at N = 30, ticks/s unchanged).
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
         # keep retrying while the world starts up, quickly (the default first retry is 1 s, which
