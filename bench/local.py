@@ -13,35 +13,31 @@ ratios mean something on a shared machine. CPU time, not wall time, so other loa
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))  # bench/'s own helpers
+
+from trees import in_tree  # noqa: E402
 
 _CHILD = """
-import sys, time
+import json, sys, time
 sys.path.insert(0, {bench!r})
 import swarm
 from experiments.local import run_local
 s = swarm.scenario({n}, duration={duration})
 t0 = time.process_time()
 r = run_local(s)
-print(r.result["ticks"] / (time.process_time() - t0), r.result["trajectory_sha256"])
+print(json.dumps([r.result["ticks"] / (time.process_time() - t0), r.result["trajectory_sha256"]]))
 """
 
 
 def measure(tree: Path, n: int, duration: float) -> tuple[float, str]:
     """(ticks per CPU second, trajectory hash) of one run of ``tree``'s code, in a fresh process."""
-    code = _CHILD.format(bench=str(tree / "bench"), n=n, duration=duration)
-    env = {**os.environ, "PYTHONPATH": str(tree)}  # the tree's packages before the installed ones
-    out = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, capture_output=True, text=True)
-    if out.returncode != 0:
-        sys.exit(f"bench/local.py: a run of {tree} failed: {out.stderr.strip().splitlines()[-1:]}")
-    rate, sha = out.stdout.split()
-    return float(rate), sha
+    rate, sha = in_tree(tree, ["-c", _CHILD.format(bench=str(tree / "bench"), n=n, duration=duration)])
+    return float(rate), str(sha)
 
 
 def main() -> None:

@@ -27,9 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pickle
-import subprocess
 import sys
 import tempfile
 import time
@@ -39,6 +37,9 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))  # bench/'s own helpers
+
+from trees import in_tree  # noqa: E402
 
 
 class _Payload:
@@ -175,21 +176,7 @@ def main() -> None:
             got: dict[Path, list[dict[str, float]]] = {t: [] for t in trees}
             for _ in range(args.repeat):
                 for tree in reversed(trees):  # the before first
-                    p = subprocess.run(
-                        [
-                            sys.executable,
-                            str(HERE / "peer_intake.py"),
-                            "--child",
-                            str(path),
-                            str(args.rounds),
-                        ],
-                        cwd=tree,
-                        env={**os.environ, "PYTHONPATH": str(tree)},
-                        capture_output=True,
-                        text=True,
-                        check=True,
-                    )
-                    r = json.loads(p.stdout.strip().splitlines()[-1])
+                    r = in_tree(tree, [str(HERE / "peer_intake.py"), "--child", str(path), str(args.rounds)])
                     got[tree].append(r)
                     name = "this" if tree == ROOT else "against"
                     cols = " ".join(f"{r[k]:10.2f}" for k in ("intake", "decode", "guard", "sense"))

@@ -24,9 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -36,6 +34,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))  # bench/'s own helpers
+
+from trees import in_tree  # noqa: E402
 
 
 @dataclass(frozen=True)
@@ -178,15 +179,7 @@ def sensing(trees: list[Path], ns: list[int], ticks: int, repeat: int, d: Path) 
         got: dict[Path, list[float]] = {t: [] for t in trees}
         for _ in range(repeat):
             for tree in reversed(trees):
-                p = subprocess.run(
-                    [sys.executable, str(HERE / "scale.py"), "--child-sense", str(toml), str(ticks)],
-                    cwd=tree,
-                    env={**os.environ, "PYTHONPATH": str(tree)},
-                    capture_output=True,
-                    text=True,
-                    check=True,
-                )
-                r = json.loads(p.stdout.strip().splitlines()[-1])
+                r = in_tree(tree, [str(HERE / "scale.py"), "--child-sense", str(toml), str(ticks)])
                 got[tree].append(r["total"])
                 name = "this" if tree == ROOT else "against"
                 parts = " ".join(f"{r[k]:8.2f}" for k in ("readings", "cameras", "ranges"))
@@ -222,15 +215,8 @@ def intake(trees: list[Path], ns: list[int], repeat: int) -> None:
         got: dict[Path, list[float]] = {t: [] for t in trees}
         for _ in range(repeat):
             for tree in reversed(trees):
-                p = subprocess.run(
-                    [sys.executable, str(HERE / "scale.py"), "--child-intake", str(n)],
-                    cwd=tree,
-                    env={**os.environ, "PYTHONPATH": str(tree)},
-                    capture_output=True,
-                    text=True,
-                    check=True,
-                )
-                got[tree].append(json.loads(p.stdout.strip().splitlines()[-1])["decode_us"])
+                r = in_tree(tree, [str(HERE / "scale.py"), "--child-intake", str(n)])
+                got[tree].append(r["decode_us"])
         for tree in trees:
             name = "this" if tree == ROOT else "against"
             us = min(got[tree])
@@ -241,20 +227,9 @@ def intake(trees: list[Path], ns: list[int], repeat: int) -> None:
 
 
 def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) -> Figures:
-    env = {**os.environ, "PYTHONPATH": str(tree)}
     with tempfile.TemporaryDirectory() as d:
         zc = [str(zenoh_config.resolve())] if zenoh_config else []
-        p = subprocess.run(
-            [sys.executable, str(HERE / "scale.py"), "--child", str(toml), d, *zc],
-            cwd=tree,
-            env=env,
-            capture_output=True,
-            text=True,
-            stdin=subprocess.DEVNULL,
-        )
-    if p.returncode != 0:
-        raise SystemExit(f"{tree}: N={n}: {p.stderr.strip().splitlines()[-1:]}")
-    got = json.loads(p.stdout.strip().splitlines()[-1])
+        got = in_tree(tree, [str(HERE / "scale.py"), "--child", str(toml), d, *zc])
     r, tm = got["result"], got["result"]["timing"]
     tps = r["ticks"] / r["wall_time"]
     return Figures(
