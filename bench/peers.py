@@ -27,7 +27,6 @@ import json
 import math
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -37,6 +36,10 @@ from typing import Any
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+sys.path.insert(0, str(HERE))  # bench/'s own helpers
+
+from trees import in_tree  # noqa: E402
+
 BEAMS = 57  # lidar beams (IR-SIM) and camera columns (ours)
 FOV_DEG = 57.0  # [deg]
 RANGE = 2.7  # [m]
@@ -140,17 +143,8 @@ def child_local(toml: str) -> None:
 
 
 def _child(args: list[str]) -> dict[str, Any]:
-    p = subprocess.run(
-        [sys.executable, str(HERE / "peers.py"), *args],
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        capture_output=True,
-        text=True,
-        stdin=subprocess.DEVNULL,
-    )
-    if p.returncode != 0:
-        raise SystemExit(f"peers.py {' '.join(args)}: {p.stderr.strip().splitlines()[-1:]}")
-    return json.loads(p.stdout.strip().splitlines()[-1])
+    got: dict[str, Any] = in_tree(ROOT, [str(HERE / "peers.py"), *args])
+    return got
 
 
 def measure(kind: str, n: int, toml: Path, duration: float) -> Measured:
