@@ -31,13 +31,14 @@ def test_people_family_varies_the_people_and_counts_a_collision_per_person() -> 
     assert avoided >= len(MEMBERS) // 2  # the measured rate is in docs/fidelity/people (below 90 %)
 
 
-def _touched(overrides: list[str], seeds: range) -> list[bool]:
-    """Per member: did the robot touch a person (people-headon, in process)?"""
+def _members(overrides: list[str], seeds: range) -> list[tuple[bool, str]]:
+    """Per member (people-headon, in process): did the robot touch a person, and the hash."""
     out = []
     for seed in seeds:
         s = load_scenario("people-headon", [*overrides, f"seed={seed}"])
-        a = run_local(s).result["agents"]["a"]
-        out.append(any(k in {m.id for m in s.movers} for k in a["collided_with"]))
+        result = run_local(s).result
+        touched = any(k in {m.id for m in s.movers} for k in result["agents"]["a"]["collided_with"])
+        out.append((touched, result["trajectory_sha256"]))
     return out
 
 
@@ -45,18 +46,17 @@ def test_a_view_all_round_is_what_lets_the_robot_keep_clear_of_people(tmp_path: 
     # The claim (docs/fidelity.md, 100 members each, Fisher p = 0.001): with the Kinect's 57° the
     # robot turns away, loses the person from view and turns back into them; seeing all round
     # (the dissertation's simulations' assumption) it keeps clear in >= 90 %. Here its first 30.
-    seeds = range(1, 31)
-    narrow = _touched([], seeds)
-    wide = _touched(["agent_defaults.sensor.fov_deg=360"], seeds)
+    wide_view = "agent_defaults.sensor.fov_deg=360"
+    narrow = [t for t, _ in _members([], range(1, 31))]
+    wide_members = _members([wide_view], range(1, 31))
+    wide = [t for t, _ in wide_members]
     assert len(wide) - sum(wide) >= 0.9 * len(wide)  # >= 90 % kept clear of every person
     assert sum(narrow) > sum(wide)  # the control touches more (significant at 100 members)
-    # one member over real processes: the same trajectory as in process
-    args = ["run", "people-headon", "--quiet", "--seed", "1", "--set", "agent_defaults.sensor.fov_deg=360"]
-    r = rasteirinho(*args, out=tmp_path / "p")
+    # member 1 over real processes: the same trajectory as in process
+    r = rasteirinho("run", "people-headon", "--quiet", "--seed", "1", "--set", wide_view, out=tmp_path / "p")
     assert r.status == 0, r.stderr
     assert r.result is not None
-    local = load_scenario("people-headon", ["agent_defaults.sensor.fov_deg=360", "seed=1"])
-    assert r.result["trajectory_sha256"] == run_local(local).result["trajectory_sha256"]
+    assert r.result["trajectory_sha256"] == wide_members[0][1]
 
 
 def test_generated_minima_are_seeded_valid_and_put_the_goal_behind() -> None:
