@@ -96,14 +96,12 @@ def _moved(state: PerceptionState, t: float) -> tuple[tuple[float, float], tuple
 
 
 def _track(
-    state: PerceptionState, seen: tuple[float, float], t: float, params: PerceptionParams
+    state: PerceptionState, seen: tuple[float, float], t: float, same: bool, params: PerceptionParams
 ) -> tuple[tuple[float, float], int]:
-    """The track's velocity [m/s] and sightings after seeing ``seen`` at ``t``; a new obstacle
-    starts at rest with one sighting."""
-    if not params.track or state.point is None or t <= state.t_fix:
-        return (0.0, 0.0), 1
-    predicted, _ = _moved(state, t)
-    if math.hypot(seen[0] - predicted[0], seen[1] - predicted[1]) > params.same_obstacle:
+    """The track's velocity [m/s] and sightings after seeing ``seen`` at ``t``; ``same``: it lies
+    within ``same_obstacle`` of where the track puts the held point. Anything else starts a new
+    track at rest with one sighting."""
+    if not params.track or not same or state.point is None or t <= state.t_fix:
         return (0.0, 0.0), 1
     dt = t - state.t_fix
     vx, vy = (seen[0] - state.point[0]) / dt, (seen[1] - state.point[1]) / dt
@@ -245,7 +243,7 @@ def perceive(
         seen_range = math.hypot(seen[0] - ex, seen[1] - ey)
         near = held is not None and math.hypot(seen[0] - held[0], seen[1] - held[1]) <= params.same_obstacle
         if held is None or seen_range <= math.hypot(held[0] - ex, held[1] - ey) or (params.track and near):
-            velocity, sightings = _track(state, seen, t, params)
+            velocity, sightings = _track(state, seen, t, near, params)
             return PerceptionState(seen, t, face, velocity, t, sightings), Detection(
                 seen[0], seen[1], seen_range, t, False, face
             )
