@@ -17,6 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from scipy.stats import binomtest
 from support import rasteirinho
 
 from experiments.fidelity import (
@@ -369,3 +370,21 @@ def test_s2_vff90_stalls_where_classic_vff_also_stalls() -> None:
     ]
     show("s2 minimum stalled, not arrived", vff90=stuck[0], vff=stuck[1])
     assert holds(stuck[0]) and holds(stuck[1]) and not differs(*stuck)  # no better than classic VFF here
+
+
+def test_s2_vff90_oscillates_more_than_classic_vff_on_the_way() -> None:
+    """Fig. 8's second case: the 90° force makes the robot oscillate. Over the first
+    ``MINIMUM_DURATION`` the turn rate reverses more often than ``SMOOTH`` per metre with either
+    planner, and member by member more often with the 90° force than with classic VFF on the
+    same start (the control; a sign test). Over the 30-member family's 300 s it is the other
+    way round: classic VFF stalls longer and dithers in place (docs/fidelity.md). Neither
+    arrives: the goal lies inside the bottom wall's danger zone."""
+    v90 = fam("s2-vff90-oscillation", (), MINIMUM_DURATION)
+    classic = fam("s2-vff90-oscillation", (f'{PL}.name="vff"',), MINIMUM_DURATION)
+    swings = [agent_rate(x, "a", lambda o: o.chatter_w > SMOOTH) for x in (v90, classic)]
+    more = rate(a.agents["a"].chatter_w > b.agents["a"].chatter_w for a, b in zip(v90, classic, strict=True))
+    arrived = [agent_rate(x, "a", lambda o: o.arrived) for x in (v90, classic)]
+    show("s2 oscillation", swings_vff90=swings[0], swings_vff=swings[1], more_with_vff90=more)
+    assert holds(swings[0]) and holds(swings[1])
+    assert holds(more) and binomtest(more.k, more.n, 0.5, alternative="greater").pvalue < P
+    assert arrived[0].k == 0 and arrived[1].k == 0
