@@ -1,6 +1,7 @@
 """The agent's inbox: peer messages heard on ``net/*``, checked, buffered per sender until the
 tick whose watermarks name them, and counted when refused. ``agents.runtime`` feeds it from its
-Zenoh subscription; it does no other I/O."""
+Zenoh subscription: in lockstep the world's ``Relay`` (every peer's messages of the tick before
+in one sample), in realtime the peers' own samples; it does no other I/O."""
 
 from __future__ import annotations
 
@@ -34,11 +35,12 @@ class Inbox:
     """Peer messages heard on ``net/*``, buffered per sender until their tick comes.
 
     The agent's subscriber is a Zenoh FIFO channel (``attach``), which the agent's main thread
-    pumps (``pump``, in ``wait`` and ``heard``), not a Python callback: a peer's message then
-    costs no thread of ours a wake-up and no hand-over of the GIL while the pipeline runs, and
-    in lockstep every message a Sense's watermarks name is already queued when that Sense comes
-    (the world sends the Sense after the commands, which each peer sent after its messages, and
-    one link to the agent carries both in order), so ``wait`` polls only for a late one.
+    pumps (``pump``, in ``wait`` and ``heard``), not a Python callback: a sample then costs no
+    thread of ours a wake-up and no hand-over of the GIL while the pipeline runs. In lockstep
+    it carries the world's ``Relay`` (``world.relay``): one sample a tick with every peer's
+    messages of the tick before, published before the Sense over the same link, so every
+    message a Sense's watermarks name is already queued when that Sense comes and ``wait``
+    polls only for a late one. In realtime it carries the peers' own samples.
 
     A message is refused (counted by reason) when it does not decode, names another sender than
     its key, is implausible (``guard``), repeats a sequence number already heard, or runs more
@@ -60,10 +62,14 @@ class Inbox:
         self.rejections = Rejections()
         self._subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
         self._source: zenoh.Handler[zenoh.Sample] | None = None
+        self._relayed = False  # the source carries the world's Relay samples, not peer samples
 
-    def attach(self, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]]) -> None:
-        """Take peer samples from ``subscriber``'s FIFO channel at each ``pump``."""
-        self._subscriber, self._source = subscriber, subscriber.handler
+    def attach(
+        self, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]], relayed: bool = False
+    ) -> None:
+        """Take samples from ``subscriber``'s FIFO channel at each ``pump``: peer samples, or
+        with ``relayed`` the world's ``Relay`` samples, each opened into the peer messages it carries."""
+        self._subscriber, self._source, self._relayed = subscriber, subscriber.handler, relayed
 
     def pump(self) -> None:
         """Hear every sample queued in the attached source (none attached: nothing to do)."""
@@ -71,7 +77,24 @@ class Inbox:
         if source is None:
             return
         while (sample := source.try_recv()) is not None:
-            self.on_sample(sample)
+            if self._relayed:
+                self.on_relay(sample.payload.to_bytes())
+            else:
+                self.on_sample(sample)
+
+    def on_relay(self, payload: bytes) -> None:
+        """Hear every peer message one ``Relay`` carries, in its order (a malformed relay is
+        refused whole, counted by reason)."""
+        try:
+            relay = messages.decode(payload, messages.Relay)
+        except messages.DecodeError as e:
+            self.rejections.add(e.reason)
+            return
+        if len(relay.keys) != len(relay.payloads):
+            self.rejections.add("bad-relay")
+            return
+        for key, body in zip(relay.keys, relay.payloads, strict=True):
+            self.on_payload(key, body)
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -92,7 +115,11 @@ class Inbox:
             self._upto[sender] += 1
 
     def on_sample(self, sample: zenoh.Sample) -> None:
-        topic, sender = Keys.net_parts(str(sample.key_expr))
+        self.on_payload(str(sample.key_expr), sample.payload.to_bytes())
+
+    def on_payload(self, key: str, payload: bytes) -> None:
+        """One peer message, as published on ``key`` (``net/<topic>/<sender>``)."""
+        topic, sender = Keys.net_parts(key)
         if sender == self.me:
             return
         if topic not in _KINDS:
@@ -102,7 +129,7 @@ class Inbox:
             self.rejections.add("unknown-sender")
             return
         try:
-            msg = _decode_peer(sample.payload.to_bytes(), topic)
+            msg = _decode_peer(payload, topic)
         except messages.DecodeError as e:
             self.rejections.add(e.reason)
             return

@@ -2,7 +2,8 @@
 
 It asks the world for its configuration (a queryable), then per tick: waits for its ``Sense``,
 waits until it has heard every peer message up to the watermarks the world sent (bounded,
-counted), passes them in sequence order through its receiver-side loss model, runs the pipeline,
+counted; in lockstep the world relays them, all of a tick's in one ``Relay`` sample), passes
+them in sequence order through its receiver-side loss model, runs the pipeline,
 and publishes its peer messages, then its ``Command`` (which carries its own latest sequence
 number), then telemetry, only while someone subscribes to it (the publisher's Zenoh matching
 status, read every tick: a viewer that joins late gets telemetry from the tick its subscription
@@ -194,11 +195,13 @@ class AgentRuntime:
 
     def _peer_traffic(self, z: zenoh.Session, inbox: Inbox) -> dict[str, zenoh.Publisher] | None:
         """Subscribe to the peers' messages and declare this agent's publishers: over ``z``,
-        reliable, in lockstep; over a UDP session of their own, best effort, in realtime.
+        reliable, in lockstep (the peers' messages come in the world's ``Relay``); over a UDP
+        session of their own, best effort, in realtime (each peer's samples directly).
         None when stopped while that session was connecting."""
         keys = self.keys
-        if self.net_endpoint is None:
-            inbox.attach(z.declare_subscriber(keys.all_net, zenoh.handlers.FifoChannel(NET_QUEUE)))
+        if self.net_endpoint is None:  # the world relays the peers' messages: one sample a tick
+            relayed = z.declare_subscriber(keys.relay, zenoh.handlers.FifoChannel(NET_QUEUE))
+            inbox.attach(relayed, relayed=True)
             block = zenoh.CongestionControl.BLOCK
             return {
                 t: z.declare_publisher(keys.net(t, self.opts.id), congestion_control=block) for t in TOPICS
@@ -287,7 +290,8 @@ class AgentRuntime:
             while not realtime and not self._sense.empty():  # behind (stopped, then continued):
                 sense = self._sense.get_nowait()  # act on the newest
                 self.skipped_ticks += 1
-            if first:
+            if first:  # what came before it is buffered, then bounded by its watermarks
+                inbox.pump()
                 inbox.start(sense.watermarks)
                 first = False
             if realtime:  # whatever has arrived: nobody waits

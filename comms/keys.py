@@ -61,6 +61,11 @@ class Keys:
     def state(self) -> str:
         return f"{self.prefix}/state"
 
+    @property
+    def relay(self) -> str:
+        """Lockstep: every agent's peer messages of the tick before, in one sample per tick."""
+        return f"{self.prefix}/relay"
+
     def alive(self, role: str, ident: str) -> str:
         return f"{self.prefix}/alive/{role}/{ident}"
 

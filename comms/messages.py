@@ -132,6 +132,19 @@ class Obstacle:
 
 
 @dataclass(frozen=True, slots=True)
+class Relay:
+    """World -> agents, lockstep: the peer messages (``net/<topic>/<sender>`` samples) the world
+    heard since its last relay, as they came, one sample for all of them. Each receiver takes
+    them one by one as if it had heard them itself (``agents.inbox``)."""
+
+    KIND: ClassVar[str] = "relay"
+    VERSION: ClassVar[int] = 1
+    tick: int  # the tick whose Senses follow
+    keys: tuple[str, ...]  # each message's Zenoh key
+    payloads: tuple[bytes, ...]  # each message as its sender published it, in the same order
+
+
+@dataclass(frozen=True, slots=True)
 class Telemetry:
     """Agent -> viewer and recorder: what the agent thinks and plans this tick."""
 
@@ -186,8 +199,8 @@ class Scene:
     scenario: Json  # the resolved scenario (world.scenario.scenario_to_dict)
 
 
-Message = Sense | Command | Stats | Pose | Obstacle | Telemetry | Truth | RunState | Config | Scene
-M = TypeVar("M", Sense, Command, Stats, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
+Message = Sense | Command | Stats | Pose | Obstacle | Relay | Telemetry | Truth | RunState | Config | Scene
+M = TypeVar("M", Sense, Command, Stats, Pose, Obstacle, Relay, Telemetry, Truth, RunState, Config, Scene)
 
 
 # --------------------------------------------------------------------------- arrays
@@ -404,7 +417,7 @@ def _struct(cls: type) -> Check:
 
 _SCHEMAS: dict[str, _Schema] = {
     c.KIND: _schema(c)
-    for c in (Sense, Command, Stats, Pose, Obstacle, Telemetry, Truth, RunState, Config, Scene)
+    for c in (Sense, Command, Stats, Pose, Obstacle, Relay, Telemetry, Truth, RunState, Config, Scene)
 }
 
 

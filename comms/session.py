@@ -284,8 +284,10 @@ def access_control(
         u = agent_user(a)  # also the prefix of its rule, subject and policy ids (all unique)
         rules += [
             _allow(f"{u}-publish", ["put"], "ingress", own),
-            _allow(f"{u}-subscribe", ["declare_subscriber"], "ingress", [keys.sense(a), keys.all_net]),
-            _allow(f"{u}-hear", ["put"], "egress", [keys.sense(a), keys.all_net]),
+            _allow(
+                f"{u}-subscribe", ["declare_subscriber"], "ingress", [keys.sense(a), keys.relay, keys.all_net]
+            ),
+            _allow(f"{u}-hear", ["put"], "egress", [keys.sense(a), keys.relay, keys.all_net]),
             _allow(f"{u}-query", ["query"], "ingress", [keys.config(a)]),
             _allow(f"{u}-reply", ["reply"], "egress", [keys.config(a)]),
             _allow(f"{u}-token", ["liveliness_token"], "ingress", [keys.alive("agent", a)]),

@@ -50,6 +50,7 @@ from comms.keys import Keys
 from comms.messages import M
 from comms.osutil import write_atomic
 from comms.schema import AgentSetup, KnownMap, Resume, SceneGeometry, Transport
+from world import relay
 from world.guard import CommandGuard, limits
 from world.join import PREFIX, JoinTimeoutError, join_timeout, wait_for, wait_gone
 from world.lockstep import STOP, Intake, run_result
@@ -95,6 +96,7 @@ class WorldRuntime:
         self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0}
         self._tick_wall = array("d")  # wall time of each tick [s], for percentiles
         self._stop = threading.Event()
+        self.relay: relay.Relay | None = None  # lockstep: the agents' peer messages (world.relay)
         self._all_down_at: float | None = None  # monotonic [s] since every agent not done is down
 
     # -- callbacks (Zenoh threads)
@@ -207,6 +209,10 @@ class WorldRuntime:
             z.declare_queryable(f"{keys.prefix}/config/*", self._on_config)
             z.declare_queryable(keys.scene, self._on_scene)
             z.declare_subscriber(keys.all_cmd, self._on_cmd)
+            if not opts.realtime:  # lockstep: the agents' peer messages go out in one relay a tick
+                net = z.declare_subscriber(keys.all_net, zenoh.handlers.FifoChannel(relay.QUEUE))
+                pub = z.declare_publisher(keys.relay, congestion_control=zenoh.CongestionControl.BLOCK)
+                self.relay = relay.Relay(net, pub, self._count)
             z.declare_subscriber(keys.all_stats, self._on_stats)
             z.liveliness().declare_subscriber(keys.all_alive("agent"), self._on_alive, history=True)
             token = z.liveliness().declare_token(keys.alive("world", "main"))
@@ -259,6 +265,8 @@ class WorldRuntime:
         while sim.tick < n_ticks and not self._stop.is_set():
             k = sim.tick
             t0 = clock()
+            if self.relay is not None:  # before the Senses: the messages their watermarks name
+                self.relay.publish(k)
             for a, payload in zip(self.ids, sim.sense_all(seqs), strict=True):  # one batched pass
                 sense_pub[a].put(payload)
             t1 = clock()
@@ -373,6 +381,8 @@ class WorldRuntime:
             item = self._next_command(deadline)
             if item is not None:
                 self._take(*item, k, got)
+            if self.relay is not None:
+                self.relay.pump()
         while True:  # commands already here from stalled or rejoined agents
             try:
                 aid, cmd = self._cmds.get_nowait()

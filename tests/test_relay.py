@@ -1,0 +1,127 @@
+"""The lockstep relay (``world.relay``) and the agent's side of it (``Inbox.on_relay``), each as
+one module with stand-ins for Zenoh's channel and publisher; the real processes' relay is what
+every multi-agent process test runs (their hashes equal the in-process runner's)."""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+from agents.inbox import Inbox
+from comms import messages
+from comms.keys import Keys
+from world import relay
+
+K = Keys("r1")
+
+
+@dataclass(frozen=True)
+class _Payload:
+    data: bytes
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+@dataclass(frozen=True)
+class _Sample:
+    key_expr: str
+    payload: _Payload
+
+
+@dataclass
+class _Channel:  # a FIFO channel's try_recv
+    queued: deque[_Sample]
+
+    def try_recv(self) -> _Sample | None:
+        return self.queued.popleft() if self.queued else None
+
+
+@dataclass
+class _Subscriber:
+    handler: _Channel
+
+
+@dataclass
+class _Pub:
+    puts: list[bytes] = field(default_factory=list)
+
+    def put(self, payload: bytes) -> None:
+        self.puts.append(payload)
+
+
+def _pose(sender: str, seq: int) -> tuple[str, bytes]:
+    msg = messages.Pose(
+        sender=sender, seq=seq, t=0.1 * seq, x=1.0, y=2.0, theta=0.0, v=0.1, w=0.0, radius=0.2
+    )
+    return K.net("pose", sender), messages.encode(msg)
+
+
+def _relay(items: list[tuple[str, bytes]]) -> tuple[relay.Relay, _Pub, list[str]]:
+    channel, pub = _Channel(deque(_Sample(k, _Payload(p)) for k, p in items)), _Pub()
+    counted: list[str] = []
+    return relay.Relay(_Subscriber(channel), pub, counted.append), pub, counted  # type: ignore[arg-type]
+
+
+def test_the_relay_passes_every_message_on_untouched_in_order_once() -> None:
+    items = [_pose("b", 0), _pose("c", 0), (K.net("pose", "b"), b"\xc1garbage"), _pose("b", 1)]
+    r, pub, counted = _relay(items)
+    assert r.publish(tick=4) == 4
+    (sent,) = pub.puts
+    got = messages.decode(sent, messages.Relay)
+    assert got.tick == 4 and list(zip(got.keys, got.payloads, strict=True)) == items
+    assert r.publish(tick=5) == 0 and len(pub.puts) == 1  # nothing held: nothing sent
+    assert counted == []
+
+
+def test_the_relay_splits_what_would_not_fit_one_payload() -> None:
+    big = messages.Obstacle(sender="b", seq=0, t=0.0, points=b"\0" * (relay.CHUNK // 2))
+    items = [(K.net("obstacle", "b"), messages.encode(big)), *[_pose("c", s) for s in range(3)]] * 3
+    r, pub, _ = _relay(items)
+    assert r.publish(tick=1) == len(items)
+    parts = [messages.decode(p, messages.Relay) for p in pub.puts]
+    assert len(parts) > 1 and all(len(p) <= messages.MAX_PAYLOAD for p in pub.puts)
+    assert [kp for part in parts for kp in zip(part.keys, part.payloads, strict=True)] == items
+
+
+def test_a_flood_beyond_what_one_relay_holds_is_dropped_and_counted() -> None:
+    r, _, counted = _relay([_pose("b", 0)] * (relay.MAX_HELD + 3))
+    assert r.publish(tick=1) == relay.MAX_HELD
+    assert counted == ["relay-full"] * 3
+
+
+def test_a_relayed_message_is_heard_and_refused_as_the_same_sample_would_be() -> None:
+    items = [
+        _pose("b", 0),
+        _pose("b", 0),  # a repeat
+        (
+            K.net("pose", "b"),
+            messages.encode(messages.Pose("c", 1, 0.0, 1.0, 2.0, 0.0, 0.1, 0.0, 0.2)),
+        ),  # spoofed
+        (K.net("pose", "a"), _pose("a", 0)[1]),  # its own: ignored
+        (K.net("sound", "b"), b"x"),  # no such topic
+        (K.net("pose", "b"), b"\xc1"),  # not msgpack
+        _pose("c", 0),
+    ]
+    relayed, direct = Inbox("a", ("b", "c")), Inbox("a", ("b", "c"))
+    r, pub, _ = _relay(items)
+    r.publish(tick=1)
+    for inbox in (relayed, direct):
+        inbox.start({"b": -1, "c": -1})
+    relayed.on_relay(pub.puts[0])
+    for key, payload in items:
+        direct.on_sample(_Sample(key, _Payload(payload)))  # type: ignore[arg-type]
+    assert relayed.rejected == direct.rejected == {
+        "stale-seq": 1, "spoofed-sender": 1, "unknown-topic": 1, "malformed": 1,
+    }  # fmt: skip
+    drained = relayed.drain({"b": 0, "c": 0})
+    assert [(s, m.seq) for s, _, m in drained] == [("b", 0), ("c", 0)]
+
+
+def test_a_malformed_relay_is_refused_whole_and_counted() -> None:
+    inbox = Inbox("a", ("b",))
+    inbox.on_relay(b"\xc1")
+    inbox.on_relay(messages.encode(messages.Pose("b", 0, 0.0, 1.0, 2.0, 0.0, 0.1, 0.0, 0.2)))  # not a relay
+    inbox.on_relay(messages.encode(messages.Relay(1, (K.net("pose", "b"),), ())))  # keys without payloads
+    assert inbox.rejected == {"malformed": 1, "wrong-kind": 1, "bad-relay": 1}
+    assert inbox.drain({"b": 5}) == []
