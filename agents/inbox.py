@@ -119,7 +119,11 @@ class Inbox:
 
     def on_payload(self, key: str, payload: bytes) -> None:
         """One peer message, as published on ``key`` (``net/<topic>/<sender>``)."""
-        topic, sender = Keys.net_parts(key)
+        parts = Keys.net_parts(key)
+        if parts is None:
+            self.rejections.add("bad-key")
+            return
+        topic, sender = parts
         if sender == self.me:
             return
         if topic not in _KINDS:

@@ -202,8 +202,8 @@ class AgentRuntime:
         if self.net_endpoint is None:  # the world relays the peers' messages: one sample a tick
             relayed = z.declare_subscriber(keys.relay, zenoh.handlers.FifoChannel(NET_QUEUE))
             inbox.attach(relayed, relayed=True)
-            block = zenoh.CongestionControl.BLOCK
-            return {
+            block = zenoh.CongestionControl.BLOCK  # same priority and express as the Command's
+            return {  # publisher: the world must hear them before it (world.relay)
                 t: z.declare_publisher(keys.net(t, self.opts.id), congestion_control=block) for t in TOPICS
             }
         endpoint, opts = self.net_endpoint, self.opts

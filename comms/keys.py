@@ -95,7 +95,10 @@ class Keys:
         return key.rsplit("/", 1)[-1]
 
     @staticmethod
-    def net_parts(key: str) -> tuple[str, str]:
-        """``(topic, sender)`` of a ``rst/<run>/net/<topic>/<sender>`` key."""
-        *_, topic, sender = key.split("/")
-        return topic, sender
+    def net_parts(key: str) -> tuple[str, str] | None:
+        """``(topic, sender)`` of a ``rst/<run>/net/<topic>/<sender>`` key; None for a key of
+        another shape (a relayed key is data: it may be anything)."""
+        parts = key.split("/")
+        if len(parts) != 5 or parts[0] != ROOT or parts[2] != "net" or not parts[3] or not parts[4]:
+            return None
+        return parts[3], parts[4]

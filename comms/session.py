@@ -232,8 +232,8 @@ def access_control(
 ) -> dict[str, Any]:
     """The world's Zenoh ``access_control`` section: deny by default; agent X (user, or
     certificate common name with ``by="certs"``, ``agent-X``) may put only on its own ``cmd``,
-    ``stats``, ``net/*`` and ``telemetry`` keys, subscribe only to its ``sense``, every peer's ``net`` and
-    the run ``state``, query only its ``config``, and
+    ``stats``, ``net/*`` and ``telemetry`` keys, subscribe only to its ``sense``, the world's ``relay``,
+    every peer's ``net`` (realtime) and the run ``state``, query only its ``config``, and
     declare only its own liveliness token; the viewer (user ``viewer``) may only subscribe and
     ask for the static scene (``scene``, or any agent's ``config`` for its map).
     Rules are checked on the world's side of each client's link ("ingress": from the client,

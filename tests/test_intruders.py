@@ -207,6 +207,17 @@ def test_fuzzing_every_key_changes_nothing_and_is_counted(tmp_path: Path, clean_
         for key in ("cmd", "sense", "pose"):  # and a few oversized payloads
             rogue.put(_keys(run.run)[key][0], b"\x00" * (m.MAX_PAYLOAD + 1))
             sent["n"] += 1
+        # forged relays (an open run lets anyone put on the world's relay key): garbage, keys of
+        # no net shape, and peer junk as a relay would carry it
+        r0 = random.Random(7)
+        net = [j for j in (junk(run.run, r0) for _ in range(200)) if "/net/" in j[0]][:20]
+        for forged in (
+            b"\xc1",
+            m.encode(m.Relay(0, ("x", f"rst/{run.run}/pose/b", ""), (b"1", b"2", b"3"))),
+            m.encode(m.Relay(0, tuple(k for k, _ in net), tuple(p for _, p in net))),
+        ):
+            rogue.put(Keys(run.run).relay, forged)
+            sent["n"] += 1
         assert run.t < float(DURATION), "the run ended before the fuzzing did"
         result = run.finish()
     finally:
@@ -223,7 +234,7 @@ def test_fuzzing_every_key_changes_nothing_and_is_counted(tmp_path: Path, clean_
     assert agents["a"].get("oversized") == 1 and agents["b"].get("net:oversized") == 1
     for a in AGENTS:
         assert {"malformed", "bad-version", "stale-tick"} <= agents[a].keys()
-        assert {"net:malformed", "net:spoofed-sender", "net:stale-seq"} <= agents[a].keys()
+        assert {"net:malformed", "net:spoofed-sender", "net:stale-seq", "net:bad-key"} <= agents[a].keys()
         assert agents[a].keys() & {"net:seq-jump", "net:implausible-pose", "net:implausible-points"}
     # every message is refused by at least one process (net and state ones by both agents)
     assert total >= sent["n"]

@@ -4,6 +4,7 @@ every multi-agent process test runs (their hashes equal the in-process runner's)
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -60,7 +61,7 @@ def _pose(sender: str, seq: int) -> tuple[str, bytes]:
 def _relay(items: list[tuple[str, bytes]]) -> tuple[relay.Relay, _Pub, list[str]]:
     channel, pub = _Channel(deque(_Sample(k, _Payload(p)) for k, p in items)), _Pub()
     counted: list[str] = []
-    return relay.Relay(_Subscriber(channel), pub, counted.append), pub, counted  # type: ignore[arg-type]
+    return relay.Relay(_Subscriber(channel), pub, ("a", "b", "c"), counted.append), pub, counted  # type: ignore[arg-type]
 
 
 def test_the_relay_passes_every_message_on_untouched_in_order_once() -> None:
@@ -84,10 +85,17 @@ def test_the_relay_splits_what_would_not_fit_one_payload() -> None:
     assert [kp for part in parts for kp in zip(part.keys, part.payloads, strict=True)] == items
 
 
-def test_a_flood_beyond_what_one_relay_holds_is_dropped_and_counted() -> None:
-    r, _, counted = _relay([_pose("b", 0)] * (relay.MAX_HELD + 3))
-    assert r.publish(tick=1) == relay.MAX_HELD
-    assert counted == ["relay-full"] * 3
+def test_a_flooding_sender_loses_only_its_own_messages() -> None:
+    """Past ``PER_KEY`` messages on one key (or ``FOREIGN`` on keys that are no agent's) a relay
+    holds no more of them, counted; every other sender's messages still go out."""
+    flood = [_pose("b", s) for s in range(relay.PER_KEY + 3)]
+    forged = [_pose(f"x{i}", 0) for i in range(relay.FOREIGN + 2)]
+    r, pub, counted = _relay([*flood, _pose("c", 0), *forged, _pose("a", 0)])
+    assert r.publish(tick=1) == relay.PER_KEY + relay.FOREIGN + 2
+    assert counted == ["relay-full"] * 5
+    held = [k for p in pub.puts for k in messages.decode(p, messages.Relay).keys]
+    assert K.net("pose", "c") in held and K.net("pose", "a") in held
+    assert r.publish(tick=2) == 0  # the bounds are per relay
 
 
 def test_a_relayed_message_is_heard_and_refused_as_the_same_sample_would_be() -> None:
@@ -101,6 +109,8 @@ def test_a_relayed_message_is_heard_and_refused_as_the_same_sample_would_be() ->
         (K.net("pose", "a"), _pose("a", 0)[1]),  # its own: ignored
         (K.net("sound", "b"), b"x"),  # no such topic
         (K.net("pose", "b"), b"\xc1"),  # not msgpack
+        ("rst/r1/pose/b", _pose("b", 1)[1]),  # a relayed key is data: not a net key
+        ("b", _pose("b", 2)[1]),
         _pose("c", 0),
     ]
     relayed, direct = Inbox("a", ("b", "c")), Inbox("a", ("b", "c"))
@@ -112,7 +122,7 @@ def test_a_relayed_message_is_heard_and_refused_as_the_same_sample_would_be() ->
     for key, payload in items:
         direct.on_sample(_Sample(key, _Payload(payload)))  # type: ignore[arg-type]
     assert relayed.rejected == direct.rejected == {
-        "stale-seq": 1, "spoofed-sender": 1, "unknown-topic": 1, "malformed": 1,
+        "stale-seq": 1, "spoofed-sender": 1, "unknown-topic": 1, "malformed": 1, "bad-key": 2,
     }  # fmt: skip
     drained = relayed.drain({"b": 0, "c": 0})
     assert [(s, m.seq) for s, _, m in drained] == [("b", 0), ("c", 0)]
@@ -125,3 +135,20 @@ def test_a_malformed_relay_is_refused_whole_and_counted() -> None:
     inbox.on_relay(messages.encode(messages.Relay(1, (K.net("pose", "b"),), ())))  # keys without payloads
     assert inbox.rejected == {"malformed": 1, "wrong-kind": 1, "bad-relay": 1}
     assert inbox.drain({"b": 5}) == []
+
+
+def test_the_relay_drains_zenohs_channel_between_ticks() -> None:
+    """A full FIFO channel would block Zenoh's receiving threads: the relay's thread empties it
+    while the world waits for commands, sleeps or paces, and ``publish`` still sends it all."""
+    r, pub, _ = _relay([_pose("b", s) for s in range(5)])
+    channel = r._source  # the stand-in channel
+    r.start()
+    try:
+        deadline = time.monotonic() + 10.0
+        while channel.queued and time.monotonic() < deadline:  # type: ignore[attr-defined]
+            time.sleep(0.001)
+        assert not channel.queued  # type: ignore[attr-defined]
+        assert pub.puts == []  # taken, not yet sent
+    finally:
+        r.close()
+    assert r.publish(tick=1) == 5

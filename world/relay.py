@@ -6,26 +6,37 @@ wake-up of a receiver's Zenoh thread), the world takes them from one FIFO subscr
 before tick k's Senses, publishes everything heard since tick k-1's in one ``Relay`` sample that
 every agent subscribes to. The bytes are passed on untouched and in the order they came; each
 agent checks them as if it had heard them itself (``agents.inbox``), so its loss model, its
-refusals and the run's trajectory are the same.
+refusals and the run's trajectory are the same. (One difference: a receiver also gets its own
+messages back and skips them, unless the relay carrying them is refused whole, e.g. oversized.)
 
-Order: an agent publishes its messages of tick k-1 before its command, over one link, and the
-FIFO channel takes each sample in Zenoh's receiving thread as it comes, while the commands reach
-the world's loop through a callback; so by the time the loop holds every command of tick k-1,
-the messages they name are in the channel, and the relay precedes the Senses on each agent's
-link. The loop also pumps while it waits for commands, so the channel never fills.
+Order: an agent publishes its messages of tick k-1 before its command, over one link, at the same
+priority and neither express; the FIFO channel takes each sample in Zenoh's receiving thread as it
+comes, while the commands reach the world's loop through a callback (a thread of its own), so by
+the time the loop holds every command of tick k-1 the messages they name are in the channel; and
+the relay goes out before the Senses, over each agent's link, also at the same priority.
+
+Floods: a FIFO channel that fills blocks Zenoh's receiving threads, so a thread of ours drains it
+every ``DRAIN_PERIOD`` (under the same lock as ``publish``'s last drain, so nothing is taken out
+of order). What one relay holds is bounded per key (a flooding sender loses only its own
+messages), for keys that are no agent's, and in bytes; what is dropped is counted.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import threading
+from collections.abc import Callable, Iterable
 
 import zenoh
 
 from comms import messages
+from comms.keys import Keys
 
-QUEUE = 1 << 16  # samples Zenoh may hold between two pumps
-MAX_HELD = 1 << 16  # messages held for one relay; past this (a flood) dropped, counted
+QUEUE = 1 << 16  # samples Zenoh may hold between two drains
+PER_KEY = 256  # messages per key in one relay (an agent sends one or two a tick)
+FOREIGN = 4096  # messages in one relay on keys that are no agent's
+MAX_BYTES = 64 << 20  # [bytes] held for one relay
 CHUNK = messages.MAX_PAYLOAD // 2  # [bytes] a relay's payloads; more go in another sample
+DRAIN_PERIOD = 0.005  # [s] between drains of the channel by the relay's thread
 
 
 class Relay:
@@ -35,42 +46,75 @@ class Relay:
         self,
         subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]],
         pub: zenoh.Publisher,
+        agents: Iterable[str],
         count: Callable[[str], None],
     ) -> None:
         self._subscriber = subscriber  # held: the subscription lasts as long as the relay
         self._source = subscriber.handler
         self._pub = pub
+        self._agents = frozenset(agents)
         self._count = count
+        self._lock = threading.Lock()
         self._keys: list[str] = []
         self._payloads: list[bytes] = []
+        self._per_key: dict[str, int] = {}
+        self._foreign = 0
+        self._bytes = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        """Drain the channel in a thread of its own until ``close``."""
+        self._thread = threading.Thread(target=self._drain, name="relay-drain", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+
+    def _drain(self) -> None:
+        while not self._stop.wait(DRAIN_PERIOD):
+            self.pump()
 
     def pump(self) -> None:
         """Take every sample queued so far."""
-        keys, payloads = self._keys, self._payloads
+        with self._lock:
+            self._take()
+
+    def _take(self) -> None:  # under the lock
         while (sample := self._source.try_recv()) is not None:
-            if len(keys) >= MAX_HELD:
-                self._count("relay-full")
-                continue
-            keys.append(str(sample.key_expr))
-            payloads.append(sample.payload.to_bytes())
+            self._hold(str(sample.key_expr), sample.payload.to_bytes())
+
+    def _hold(self, key: str, payload: bytes) -> None:
+        n = self._per_key.get(key, 0)
+        parts = Keys.net_parts(key)
+        foreign = parts is None or parts[1] not in self._agents
+        if n >= PER_KEY or (foreign and self._foreign >= FOREIGN) or self._bytes + len(payload) > MAX_BYTES:
+            self._count("relay-full")
+            return
+        self._per_key[key] = n + 1
+        self._foreign += foreign
+        self._bytes += len(payload)
+        self._keys.append(key)
+        self._payloads.append(payload)
 
     def publish(self, tick: int) -> int:
         """Put everything held in ``Relay`` samples of at most about ``CHUNK`` bytes each (none
         when nothing is held). Returns the number of messages relayed."""
-        self.pump()
-        keys, payloads = self._keys, self._payloads
+        with self._lock:
+            self._take()
+            keys, payloads = self._keys, self._payloads
+            self._keys, self._payloads, self._per_key, self._foreign, self._bytes = [], [], {}, 0, 0
         start, size = 0, 0
         for i, (k, p) in enumerate(zip(keys, payloads, strict=True)):
             size += len(k) + len(p)
             if size > CHUNK and i > start:
-                self._put(tick, start, i)
+                self._put(tick, keys[start:i], payloads[start:i])
                 start, size = i, len(k) + len(p)
         if start < len(keys):
-            self._put(tick, start, len(keys))
-        n = len(keys)
-        self._keys, self._payloads = [], []
-        return n
+            self._put(tick, keys[start:], payloads[start:])
+        return len(keys)
 
-    def _put(self, tick: int, start: int, end: int) -> None:
-        relay = messages.Relay(tick, tuple(self._keys[start:end]), tuple(self._payloads[start:end]))
-        self._pub.put(messages.encode(relay))
+    def _put(self, tick: int, keys: list[str], payloads: list[bytes]) -> None:
+        self._pub.put(messages.encode(messages.Relay(tick, tuple(keys), tuple(payloads))))

@@ -92,8 +92,8 @@ class WorldRuntime:
             realtime=opts.realtime,
         )
         # wall time per phase of the loop [s]: sensors+cameras+publish, waiting for commands
-        # (the agents' pipelines and the messaging), physics+metrics
-        self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0}
+        # (the agents' pipelines and the messaging), physics+metrics, the peer messages' relay
+        self.timing = {"sense": 0.0, "wait": 0.0, "physics": 0.0, "relay": 0.0}
         self._tick_wall = array("d")  # wall time of each tick [s], for percentiles
         self._stop = threading.Event()
         self.relay: relay.Relay | None = None  # lockstep: the agents' peer messages (world.relay)
@@ -212,11 +212,14 @@ class WorldRuntime:
             if not opts.realtime:  # lockstep: the agents' peer messages go out in one relay a tick
                 net = z.declare_subscriber(keys.all_net, zenoh.handlers.FifoChannel(relay.QUEUE))
                 pub = z.declare_publisher(keys.relay, congestion_control=zenoh.CongestionControl.BLOCK)
-                self.relay = relay.Relay(net, pub, self._count)
+                self.relay = relay.Relay(net, pub, self.ids, self._count)
+                self.relay.start()
             z.declare_subscriber(keys.all_stats, self._on_stats)
             z.liveliness().declare_subscriber(keys.all_alive("agent"), self._on_alive, history=True)
             token = z.liveliness().declare_token(keys.alive("world", "main"))
             block = zenoh.CongestionControl.BLOCK
+            # the relay's and the Senses' publishers share priority and express (both the
+            # defaults): the relay must precede the Senses on each agent's link (world.relay)
             sense_pub = {a: z.declare_publisher(keys.sense(a), congestion_control=block) for a in self.ids}
             truth_pub = z.declare_publisher(keys.truth)
             state_pub = z.declare_publisher(keys.state, congestion_control=block)
@@ -249,6 +252,8 @@ class WorldRuntime:
             result = self.result(completed, time.monotonic() - wall0)
             if opts.result is not None and started:
                 write_atomic(opts.result, json.dumps(result, indent=2, sort_keys=True))
+            if self.relay is not None:
+                self.relay.close()
             z.close()
         return result
 
@@ -267,6 +272,8 @@ class WorldRuntime:
             t0 = clock()
             if self.relay is not None:  # before the Senses: the messages their watermarks name
                 self.relay.publish(k)
+            tr = clock()
+            self.timing["relay"] += tr - t0  # zero in realtime
             for a, payload in zip(self.ids, sim.sense_all(seqs), strict=True):  # one batched pass
                 sense_pub[a].put(payload)
             t1 = clock()
@@ -282,7 +289,7 @@ class WorldRuntime:
             t2 = clock()
             collisions = sim.step(last)
             t3 = clock()
-            self.timing["sense"] += t1 - t0
+            self.timing["sense"] += t1 - tr
             self.timing["wait"] += t2 - t1
             self.timing["physics"] += t3 - t2
             # realtime: the world's own work (its waiting is the period's rest)
@@ -381,8 +388,6 @@ class WorldRuntime:
             item = self._next_command(deadline)
             if item is not None:
                 self._take(*item, k, got)
-            if self.relay is not None:
-                self.relay.pump()
         while True:  # commands already here from stalled or rejoined agents
             try:
                 aid, cmd = self._cmds.get_nowait()
