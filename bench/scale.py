@@ -1,7 +1,7 @@
 """Scale benchmark: N robots swapping sides (bench/swarm.py), every agent its own process, at
 --speed max. Per run: ticks/s, real-time factor (dt 0.1 s), launch-to-first-tick time, peak
-RSS of the world and of the agents, their peak PSS, and the world's per-tick split (sense, wait,
-physics).
+RSS of the world and of the agents, their peak PSS, the world's per-tick split (sense, wait,
+physics), and the peer messages the agents published and heard per wall second.
 
 RSS counts every resident page a process maps, whole, also the libraries' pages (numpy, Zenoh,
 Python) and Zenoh's shared-memory pool that every process of the run maps too. PSS (``Pss`` of
@@ -54,6 +54,8 @@ class Figures:
     sense_us: float  # world time per tick [us]: sensors, cameras, packing, publishing
     wait_us: float  # waiting for every command (agents' pipelines and messaging)
     physics_us: float  # physics and metrics
+    msgs_per_s: float  # peer messages the agents published per wall second
+    heard_per_s: float  # peer messages the agents heard (one per receiver) per wall second
     sha: str
 
 
@@ -246,6 +248,8 @@ def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) ->
         sense_us=tm["sense"],
         wait_us=tm["wait"],
         physics_us=tm["physics"],
+        msgs_per_s=sum(a["net"]["sent"] for a in r["agents"].values()) / r["wall_time"],
+        heard_per_s=sum(a["net"]["received"] for a in r["agents"].values()) / r["wall_time"],
         sha=r["trajectory_sha256"][:12],
     )
 
@@ -300,6 +304,8 @@ def main() -> None:
         "sense_us",
         "wait_us",
         "phys_us",
+        "msgs/s",
+        "heard/s",
         "sha",
     ]
     print(" ".join(f"{c:>10}" for c in cols), flush=True)
@@ -321,7 +327,8 @@ def main() -> None:
                     )
                     vals += (f"{f.world_rss_mb:.0f}", f"{f.agent_rss_mb:.0f}")
                     vals += (f"{f.world_pss_mb:.0f}", f"{f.agent_pss_mb:.0f}", f"{f.sense_us:.0f}")
-                    vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}", f.sha)
+                    vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}")
+                    vals += (f"{f.msgs_per_s:.0f}", f"{f.heard_per_s:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
     if args.against:
         print("\nratios this / against (medians over --repeat):")
