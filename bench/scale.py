@@ -1,7 +1,7 @@
 """Scale benchmark: N robots swapping sides (bench/swarm.py), every agent its own process, at
 --speed max. Per run: ticks/s, real-time factor (dt 0.1 s), launch-to-first-tick time, peak
 RSS of the world and of the agents, their peak PSS, the world's per-tick split (sense, wait,
-physics), and the peer messages the agents published and heard per wall second.
+physics, relay), and the peer messages the agents published and heard per wall second.
 
 RSS counts every resident page a process maps, whole, also the libraries' pages (numpy, Zenoh,
 Python) and Zenoh's shared-memory pool that every process of the run maps too. PSS (``Pss`` of
@@ -52,6 +52,7 @@ class Figures:
     world_pss_mb: float  # peak proportional set size of the world process [MB]
     agent_pss_mb: float  # mean over agents of each one's peak proportional set size [MB]
     sense_us: float  # world time per tick [us]: sensors, cameras, packing, publishing
+    relay_us: float  # the peer messages' relay (world.relay; 0 before it existed)
     wait_us: float  # waiting for every command (agents' pipelines and messaging)
     physics_us: float  # physics and metrics
     msgs_per_s: float  # peer messages the agents published per wall second
@@ -246,6 +247,7 @@ def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) ->
         world_pss_mb=got["world_pss_mb"],
         agent_pss_mb=got["agent_pss_mb"],
         sense_us=tm["sense"],
+        relay_us=tm.get("relay", 0.0),
         wait_us=tm["wait"],
         physics_us=tm["physics"],
         msgs_per_s=sum(a["net"]["sent"] for a in r["agents"].values()) / r["wall_time"],
@@ -302,6 +304,7 @@ def main() -> None:
         "worldPssMB",
         "agentPssMB",
         "sense_us",
+        "relay_us",
         "wait_us",
         "phys_us",
         "msgs/s",
@@ -326,7 +329,8 @@ def main() -> None:
                         f"{f.launch_s:.1f}",
                     )
                     vals += (f"{f.world_rss_mb:.0f}", f"{f.agent_rss_mb:.0f}")
-                    vals += (f"{f.world_pss_mb:.0f}", f"{f.agent_pss_mb:.0f}", f"{f.sense_us:.0f}")
+                    vals += (f"{f.world_pss_mb:.0f}", f"{f.agent_pss_mb:.0f}")
+                    vals += (f"{f.sense_us:.0f}", f"{f.relay_us:.0f}")
                     vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}")
                     vals += (f"{f.msgs_per_s:.0f}", f"{f.heard_per_s:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
