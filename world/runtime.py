@@ -270,13 +270,17 @@ class WorldRuntime:
         while sim.tick < n_ticks and not self._stop.is_set():
             k = sim.tick
             t0 = clock()
-            if self.relay is not None:  # before the Senses: the messages their watermarks name
+            senses = sim.sense_all(seqs)  # one batched pass
+            ts = clock()
+            # before the Senses go out, the messages their watermarks name; after the cameras, so
+            # the agents' Zenoh threads receiving it do not compete with them for the CPU
+            if self.relay is not None:
                 self.relay.publish(k)
             tr = clock()
-            self.timing["relay"] += tr - t0  # zero in realtime
-            for a, payload in zip(self.ids, sim.sense_all(seqs), strict=True):  # one batched pass
+            for a, payload in zip(self.ids, senses, strict=True):
                 sense_pub[a].put(payload)
             t1 = clock()
+            self.timing["relay"] += tr - ts  # zero in realtime
             if realtime:
                 deadline += period
                 if deadline < time.monotonic():  # behind: count it and go on afresh, no burst of ticks
@@ -289,7 +293,7 @@ class WorldRuntime:
             t2 = clock()
             collisions = sim.step(last)
             t3 = clock()
-            self.timing["sense"] += t1 - tr
+            self.timing["sense"] += t1 - t0 - (tr - ts)
             self.timing["wait"] += t2 - t1
             self.timing["physics"] += t3 - t2
             # realtime: the world's own work (its waiting is the period's rest)
