@@ -15,9 +15,26 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+PACKAGES = ("agents", "comms", "world", "viz", "experiments")
+_compiled: set[Path] = set()
+
+
+def compiled(tree: Path) -> None:
+    """Byte-compile ``tree``'s packages once, as ``make setup`` does: a tree unpacked with
+    ``git archive`` has no bytecode, and where ``PYTHONDONTWRITEBYTECODE`` is set every process
+    would compile every module again, which would weigh on its start-up and memory figures."""
+    if tree in _compiled:
+        return
+    subprocess.run(
+        [sys.executable, "-m", "compileall", "-q", *PACKAGES], cwd=tree, check=True, stdout=subprocess.DEVNULL
+    )
+    _compiled.add(tree)
+
 
 def in_tree(tree: Path, args: Sequence[str]) -> Any:
-    """``python ARGS`` run with ``tree``'s code; its last line of output, parsed as JSON."""
+    """``python ARGS`` run with ``tree``'s code (byte-compiled first); its last line of output,
+    parsed as JSON."""
+    compiled(tree)
     p = subprocess.run(
         [sys.executable, *args],
         cwd=tree,
