@@ -50,3 +50,21 @@ MEASURED = ("plan_ms", "plan_ms_max")  # per-agent wall-clock figures: never the
 def unmeasured(metrics: dict[str, Any]) -> dict[str, Any]:
     """One agent's result.json metrics without its wall-clock figures, to compare two runs."""
     return {k: v for k, v in metrics.items() if k not in MEASURED}
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A stand-in for a Zenoh sample's payload (unit tests of one module)."""
+
+    data: bytes
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+
+@dataclass(frozen=True)
+class Sample:
+    """A stand-in for a Zenoh sample: what ``Inbox.on_sample`` and ``world.relay`` read of one."""
+
+    key_expr: str
+    payload: Payload

@@ -5,11 +5,10 @@ that shows what the transport itself lost."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 from scipy.stats import norm
-from support import rasteirinho
+from support import Payload, Sample, rasteirinho
 
 from agents.inbox import SEQ_SLACK, Inbox
 from comms import messages
@@ -74,25 +73,11 @@ def test_realtime_refuses_max_speed_with_one_clear_line(tmp_path: Path) -> None:
 # ------------------------------------------------------------------------------- the inbox's gaps
 
 
-@dataclass(frozen=True)
-class _Payload:
-    data: bytes
-
-    def to_bytes(self) -> bytes:
-        return self.data
-
-
-@dataclass(frozen=True)
-class _Sample:  # what Inbox.on_sample reads of a zenoh.Sample
-    key_expr: str
-    payload: _Payload
-
-
-def _pose(sender: str, seq: int) -> _Sample:
+def _pose(sender: str, seq: int) -> Sample:
     msg = messages.Pose(
         sender=sender, seq=seq, t=0.1 * seq, x=1.0, y=2.0, theta=0.0, v=0.1, w=0.0, radius=0.2
     )
-    return _Sample(Keys("r1").net("pose", sender), _Payload(messages.encode(msg)))
+    return Sample(Keys("r1").net("pose", sender), Payload(messages.encode(msg)))
 
 
 def test_inbox_counts_sequences_never_heard_as_gaps_and_drains_in_order() -> None:

@@ -8,6 +8,8 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+from support import Payload, Sample
+
 from agents.inbox import Inbox
 from comms import messages
 from comms.keys import Keys
@@ -16,25 +18,11 @@ from world import relay
 K = Keys("r1")
 
 
-@dataclass(frozen=True)
-class _Payload:
-    data: bytes
-
-    def to_bytes(self) -> bytes:
-        return self.data
-
-
-@dataclass(frozen=True)
-class _Sample:
-    key_expr: str
-    payload: _Payload
-
-
 @dataclass
 class _Channel:  # a FIFO channel's try_recv
-    queued: deque[_Sample]
+    queued: deque[Sample]
 
-    def try_recv(self) -> _Sample | None:
+    def try_recv(self) -> Sample | None:
         return self.queued.popleft() if self.queued else None
 
 
@@ -59,7 +47,7 @@ def _pose(sender: str, seq: int) -> tuple[str, bytes]:
 
 
 def _relay(items: list[tuple[str, bytes]]) -> tuple[relay.Relay, _Pub, list[str]]:
-    channel, pub = _Channel(deque(_Sample(k, _Payload(p)) for k, p in items)), _Pub()
+    channel, pub = _Channel(deque(Sample(k, Payload(p)) for k, p in items)), _Pub()
     counted: list[str] = []
     return relay.Relay(_Subscriber(channel), pub, ("a", "b", "c"), counted.append), pub, counted  # type: ignore[arg-type]
 
@@ -120,7 +108,7 @@ def test_a_relayed_message_is_heard_and_refused_as_the_same_sample_would_be() ->
         inbox.start({"b": -1, "c": -1})
     relayed.on_relay(pub.puts[0])
     for key, payload in items:
-        direct.on_sample(_Sample(key, _Payload(payload)))  # type: ignore[arg-type]
+        direct.on_sample(Sample(key, Payload(payload)))  # type: ignore[arg-type]
     assert relayed.rejected == direct.rejected == {
         "stale-seq": 1, "spoofed-sender": 1, "unknown-topic": 1, "malformed": 1, "bad-key": 2,
     }  # fmt: skip
