@@ -16,6 +16,7 @@ import subprocess
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Protocol
 
 PR_SET_PDEATHSIG = 1
 _LIBC = ctypes.CDLL(None, use_errno=True)  # loaded here: nothing is loaded between fork and exec
@@ -58,13 +59,25 @@ def write_atomic(path: Path, data: bytes | str) -> None:
     fsync_path(path.parent)
 
 
-def signal_group(p: subprocess.Popen[bytes], sig: int) -> None:
+class Child(Protocol):
+    """What the launcher needs of a child process: a ``subprocess.Popen``, or an agent forked
+    from the run's template (``experiments.forkserver.Forked``)."""
+
+    @property
+    def pid(self) -> int: ...
+    @property
+    def returncode(self) -> int | None: ...
+    def poll(self) -> int | None: ...
+    def wait(self, timeout: float | None = None) -> int: ...
+
+
+def signal_group(p: Child, sig: int) -> None:
     """Send ``sig`` to ``p``'s process group (it leads one); a group already gone is no error."""
     with contextlib.suppress(ProcessLookupError, PermissionError):
         os.killpg(p.pid, sig)
 
 
-def terminate(procs: Sequence[subprocess.Popen[bytes]], grace: float) -> None:
+def terminate(procs: Sequence[Child], grace: float) -> None:
     """SIGTERM every process's group, then wait for them up to ``grace`` [s] in all."""
     for p in procs:
         signal_group(p, signal.SIGTERM)

@@ -2,9 +2,10 @@
 
 Children get their own process group and a parent-death signal, so Ctrl-C, SIGTERM or the
 launcher dying leaves no process behind; the world writes ``result.json`` atomically itself, so a
-killed launcher never takes a finished result with it. A stop that arrives while the processes
-are still being started prevents the rest from starting (tests/test_faults.py interrupts runs at
-random instants, start-up included).
+killed launcher never takes a finished result with it. The agents are forked from one template
+process per run that has imported their modules already (``experiments.forkserver``). A stop
+that arrives while the processes are still being started prevents the rest from starting
+(tests/test_faults.py interrupts runs at random instants, start-up included).
 
 ``secure`` runs (docs/security.md) get fresh Zenoh credentials per process in ``OUT/.zenoh/``
 (private, removed when the run ends) and the world enforces Zenoh access control: user names
@@ -34,13 +35,15 @@ from typing import Any
 
 from agents import fieldcache
 from comms import session
-from comms.osutil import die_with_parent, terminate
+from comms.osutil import Child, die_with_parent, terminate
 from comms.osutil import signal_group as _signal
+from experiments import forkserver
 from world import maps
 from world.join import PREFIX
 from world.scenario import Scenario
 
 GRACE = 2.0  # [s] between SIGTERM and SIGKILL when stopping children
+WORLD_GONE = 1.0  # [s] the world may take this long to exit after an agent left because it went
 
 
 @dataclass(frozen=True)
@@ -68,7 +71,7 @@ class RunOutcome:
     status: int  # 0 completed, 1 failure, 130 interrupted
     result: dict[str, Any] | None
     message: str = ""
-    processes: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    processes: list[Child] = field(default_factory=list)
 
 
 def cli_command(*args: str) -> list[str]:
@@ -85,7 +88,9 @@ class Launch:
         self.endpoint = session.endpoint(req.host, self.port, proto)
         self.remote_command: str = ""  # what to run on the other host (remote_agents)
         self.out = req.out
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.procs: dict[str, Child] = {}
+        self.template: forkserver.Template | None = None  # forks the local agents
+        self.world: subprocess.Popen[bytes] | None = None
         self._stopping = threading.Event()
         self._procs_lock = threading.Lock()  # spawning vs stopping: nothing starts after a stop
         self.credentials: session.Credentials | None = None
@@ -93,24 +98,45 @@ class Launch:
         self.bridge_failure: str | None = None  # the viewer bridge died before the first tick
         self.agent_failure: str | None = None  # an agent died before the first tick (world still up)
 
+    def _popen(
+        self, name: str, args: list[str], stdout: int | None = None, stdin: int | None = None
+    ) -> subprocess.Popen[bytes]:
+        log = open(self.out / f"{name}.log", "wb")  # noqa: SIM115 - closed by the child's exit
+        try:
+            return subprocess.Popen(
+                args,
+                stdout=stdout if stdout is not None else log,
+                stderr=log,
+                stdin=stdin if stdin is not None else subprocess.DEVNULL,
+                start_new_session=True,
+                preexec_fn=die_with_parent(),
+            )
+        finally:
+            log.close()
+
     def _spawn(self, name: str, args: list[str], stdout: int | None = None) -> subprocess.Popen[bytes] | None:
         with self._procs_lock:
             if self._stopping.is_set():
                 return None
-            log = open(self.out / f"{name}.log", "wb")  # noqa: SIM115 - closed by the child's exit
-            p = subprocess.Popen(
-                args,
-                stdout=stdout if stdout is not None else log,
-                stderr=log,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-                preexec_fn=die_with_parent(),
-            )
-            log.close()
+            p = self._popen(name, args, stdout)
             self.procs[name] = p
             return p
 
-    def _snapshot(self) -> list[subprocess.Popen[bytes]]:
+    def _fork(self, name: str, args: list[str]) -> Child | None:
+        """An agent, forked from the run's template (started on the first call)."""
+        with self._procs_lock:
+            if self._stopping.is_set():
+                return None
+            if self.template is None:
+                args_t = [sys.executable, "-m", "experiments.forkserver"]
+                proc = self._popen("forkserver", args_t, stdout=subprocess.PIPE, stdin=subprocess.PIPE)
+                self.template = forkserver.Template(proc)
+            p = self.template.fork(name, args, str(self.out / f"{name}.log"))
+            if p is not None:
+                self.procs[name] = p
+            return p
+
+    def _snapshot(self) -> list[Child]:
         with self._procs_lock:
             return list(self.procs.values())
 
@@ -161,12 +187,14 @@ class Launch:
                 bridge += common
             viz = self._spawn("viz", [*bridge, *r.viz_args], stdout=subprocess.PIPE)
             threading.Thread(target=self._relay_bridge, args=(viz,), daemon=True).start()
-        world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
+        world = self.world = self._spawn("world", cli_command(*world_args), stdout=subprocess.PIPE)
         for a in ids:
             if a in r.remote_agents:
                 continue
             agent = ["agent", "--run", r.run_id, "--id", a, "--connect", self.endpoint]
-            self._spawn(f"agent-{a}", cli_command(*agent, *common, *access.get(a, [])))
+            self._fork(f"agent-{a}", [*agent, *common, *access.get(a, [])])
+        if self.template is not None:
+            self.template.close()  # no more agents: it exits once they are all gone
         if r.remote_agents:
             self.remote_command = remote_command(
                 r.run_id, self.endpoint, r.remote_agents, r.zenoh_config, self.credentials
@@ -220,7 +248,7 @@ class Launch:
             self.stop()
 
     def watch(self, on_progress: Callable[[float], None] | None = None) -> RunOutcome:
-        world = self.procs.get("world")
+        world = self.world
         if world is None:  # stopped before the world was started
             self._reap(timeout=GRACE)
             return RunOutcome(130, None, "interrupted", self._snapshot())
@@ -236,10 +264,11 @@ class Launch:
         # agents leave by themselves when the world goes (within ~0.3 s); one that never reached
         # it (the world died starting up) would keep trying: stop it
         self._reap(timeout=1.0, then=signal.SIGTERM)
+        self._end_template(GRACE)  # it has reaped them all: it ends too
         self._remove_partial()
         result_path = self.out / "result.json"
         result = json.loads(result_path.read_text()) if result_path.exists() else None
-        procs = self._snapshot()
+        procs = self._snapshot() + ([self.template.proc] if self.template is not None else [])
         if self.bridge_failure is not None:
             return RunOutcome(1, result, self.bridge_failure, procs)
         if self.agent_failure is not None:
@@ -264,7 +293,7 @@ class Launch:
         while not self._ticking.wait(0.1) and not self._stopping.is_set() and world.poll() is None:
             for name, p in list(self.procs.items()):
                 status = p.poll() if name.startswith("agent-") else None
-                if status is not None and world.poll() is None and not self._ticking.is_set():
+                if status is not None and not self._world_ends(world) and not self._ticking.is_set():
                     tail = _tail(self.out / f"{name}.log", lines=1)
                     self.agent_failure = (
                         f"agent {name[len('agent-') :]} {_describe(status)} before joining"
@@ -272,6 +301,15 @@ class Launch:
                     )
                     self.stop()
                     return
+
+    @staticmethod
+    def _world_ends(world: subprocess.Popen[bytes]) -> bool:
+        """The world exits within ``WORLD_GONE``: an agent that has just left saw it go (a world
+        that gives up on a join withdraws its token, then takes a moment to exit), and the world's
+        own account is the run's."""
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            world.wait(WORLD_GONE)
+        return world.poll() is not None
 
     def _reap(self, timeout: float, then: int | None = None) -> None:
         """Wait up to ``timeout`` [s] for every child; then signal ``then`` and wait ``GRACE``;
@@ -290,6 +328,18 @@ class Launch:
                     p.wait(max(0.0, deadline - time.monotonic()))
         self.kill_all()
 
+    def _end_template(self, timeout: float) -> None:
+        """The template, after its children: it exits once they are reaped; else it is killed."""
+        t = self.template
+        if t is None:
+            return
+        t.close()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            t.proc.wait(timeout)
+        if t.proc.poll() is None:
+            _signal(t.proc, signal.SIGKILL)
+            t.proc.wait()
+
     def stop(self) -> None:
         """Ask every child to stop (SIGTERM), then kill what is left after a grace period."""
         with self._procs_lock:
@@ -303,6 +353,7 @@ class Launch:
             if p.poll() is None:
                 _signal(p, signal.SIGKILL)
                 p.wait()
+        self._end_template(GRACE)
 
     def _remove_partial(self) -> None:
         """A world killed while writing leaves its temporary file (never a partial result.json)."""

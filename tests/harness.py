@@ -144,9 +144,11 @@ def alive(pid: int) -> bool:
 
 
 def cmdline(pid: int) -> list[str]:
+    """A process's command line, word by word (an agent forked from the run's template carries
+    its command line as one title string: experiments.forkserver)."""
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
-            return [a.decode() for a in f.read().split(b"\0") if a]
+            return [w for a in f.read().split(b"\0") if a for w in a.decode().split()]
     except OSError:
         return []
 

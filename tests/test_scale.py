@@ -84,8 +84,8 @@ def _watch(launch: launcher.Launch) -> launcher.RunOutcome:
 class _WithoutAgentB(launcher.Launch):
     """The launcher as ``rasteirinho run`` uses it, except that agent b is never started."""
 
-    def _spawn(self, name: str, args: list[str], stdout: int | None = None):  # type: ignore[no-untyped-def]
-        return None if name == "agent-b" else super()._spawn(name, args, stdout)
+    def _fork(self, name: str, args: list[str]):  # type: ignore[no-untyped-def]
+        return None if name == "agent-b" else super()._fork(name, args)
 
 
 @pytest.mark.process  # through launcher.Launch
@@ -205,10 +205,12 @@ def test_field_cache_ignores_a_directory_others_may_write(tmp_path: Path, monkey
 class _AgentBCrashes(launcher.Launch):
     """As ``rasteirinho run``, except that agent b's process fails as it starts."""
 
-    def _spawn(self, name: str, args: list[str], stdout: int | None = None):  # type: ignore[no-untyped-def]
+    def _fork(self, name: str, args: list[str]):  # type: ignore[no-untyped-def]
         if name == "agent-b":
-            args = [sys.executable, "-c", "import sys; sys.exit('agent b: cannot start (simulated)')"]
-        return super()._spawn(name, args, stdout)
+            return self._spawn(
+                name, [sys.executable, "-c", "import sys; sys.exit('agent b: cannot start (simulated)')"]
+            )
+        return super()._fork(name, args)
 
 
 @pytest.mark.process  # through launcher.Launch
@@ -261,7 +263,8 @@ def test_100_agents_as_100_processes_run_50_ticks_and_leave_nothing(tmp_path: Pa
 
     def on_progress(t: float) -> None:  # the world ticks: every process it and the agents started
         if not seen:
-            for p in list(launch.procs.values()):
+            template = [launch.template.proc] if launch.template is not None else []
+            for p in [*launch.procs.values(), *template]:
                 seen.add(p.pid)
                 seen.update(descendants(p.pid))
 
@@ -273,8 +276,8 @@ def test_100_agents_as_100_processes_run_50_ticks_and_leave_nothing(tmp_path: Pa
         launch.kill_all()
         launch.cleanup()
     assert outcome.status == 0 and outcome.message == "", outcome.message
-    assert len(seen) >= n + 1 and left == []
-    assert sorted(p.returncode for p in outcome.processes) == [0] * (n + 1)
+    assert len(seen) >= n + 2 and left == []  # the world, the agents' template, the agents
+    assert [p.returncode for p in outcome.processes] == [0] * (n + 2)
     result = json.loads((out / "result.json").read_text())
     assert result["completed"] and result["ticks"] == 50 and result["late_commands"] == 0
     assert result["commands"] == dict.fromkeys(ids, 50)
