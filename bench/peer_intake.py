@@ -4,13 +4,14 @@ The messages are the real ones: ``bench/swarm.py``'s N robots run in-process
 (``experiments.local.run_local``) for ``--ticks`` ticks, and every Pose and Obstacle each robot
 publishes is encoded once, in this tree. Then, in a fresh child process per tree, agent r000's
 ``Inbox`` (with its ``Guard``, built from the world's encoded configuration reply) hears every
-other robot's messages tick by tick, as Zenoh samples, and drains them at each tick's
-watermarks, as ``agents.runtime`` does. Reported per message [us], the best of ``--rounds``
-replays in each child (a replay is tens of milliseconds: the best one is the one no other job
-interrupted), and the ratio of the best children:
+other robot's messages tick by tick, each tick's in one ``Relay`` (as the world relays them in
+lockstep, ``world.relay``), and drains them at each tick's watermarks, as ``agents.runtime``
+does. Reported per message [us], the best of ``--rounds`` replays in each child (a replay is
+tens of milliseconds: the best one is the one no other job interrupted), and the ratio of the
+best children:
 
-- ``intake``: ``Inbox.on_sample`` (key parsing, strict decode, plausibility, sequence
-  bookkeeping) plus its share of ``Inbox.drain``;
+- ``intake``: ``Inbox.on_relay`` (the relay's decode, then per message key parsing, strict
+  decode, plausibility, sequence bookkeeping) plus its share of ``Inbox.drain``;
 - ``decode``: ``messages.decode`` of the same payloads alone;
 - ``guard``: ``Guard.peer`` of the decoded messages alone;
 - ``sense``: ``messages.decode`` of r000's own ``Sense``, per tick (its watermarks and ranges
@@ -40,22 +41,6 @@ ROOT = HERE.parent
 sys.path.insert(0, str(HERE))  # bench/'s own helpers
 
 from trees import in_tree  # noqa: E402
-
-
-class _Payload:
-    def __init__(self, b: bytes) -> None:
-        self._b = b
-
-    def to_bytes(self) -> bytes:
-        return self._b
-
-
-class _Sample:
-    """What ``Inbox.on_sample`` reads of a Zenoh sample: its key and its payload."""
-
-    def __init__(self, key: str, payload: bytes) -> None:
-        self.key_expr = key
-        self.payload = _Payload(payload)
 
 
 def record(n: int, ticks: int, out: Path) -> dict[str, Any]:
@@ -111,7 +96,14 @@ def child(path: str, rounds: int) -> None:
     guard = Guard(config)
     me, ticks = rec["me"], rec["ticks"]
     run = "bench"
-    samples = [[_Sample(f"rst/{run}/net/{k}/{a}", b) for k, a, b in tick] for tick in ticks]
+    relays = [  # lockstep: each tick's messages reach the agent in one Relay (world.relay)
+        messages.encode(
+            messages.Relay(
+                i, tuple(f"rst/{run}/net/{k}/{a}" for k, a, _ in tick), tuple(b for _, _, b in tick)
+            )
+        )
+        for i, tick in enumerate(ticks)
+    ]
     kinds: dict[str, Any] = {"pose": messages.Pose, "obstacle": messages.Obstacle}  # as agents.inbox
     payloads = [(b, kinds[k]) for tick in ticks for k, _, b in tick]
     decoded: list[messages.Pose | messages.Obstacle] = [messages.decode(b, cls) for b, cls in payloads]
@@ -131,9 +123,8 @@ def child(path: str, rounds: int) -> None:
         inbox = Inbox(me, config.peers, guard)
         inbox.start({p: -1 for p in config.peers})
         t0 = clock()
-        for tick_samples, wm in zip(samples, marks, strict=True):
-            for s in tick_samples:
-                inbox.on_sample(s)  # type: ignore[arg-type]
+        for relay, wm in zip(relays, marks, strict=True):
+            inbox.on_relay(relay)
             inbox.drain(wm)
         t1 = clock()
         for b, cls in payloads:
