@@ -36,7 +36,7 @@ import traceback
 from collections.abc import Callable, Sequence
 from typing import IO, Any
 
-START_TIMEOUT = 30.0  # [s] for the template to answer one fork request
+START_TIMEOUT = 15.0  # [s] for the template to answer one fork request
 GONE_POLL = 0.02  # [s] between checks on children whose template died before reporting them
 HELD = {signal.SIGCHLD, signal.SIGTERM}  # blocked in the template while it forks
 
@@ -108,16 +108,27 @@ class Template:
                         child._end(code)
                 self._news.notify_all()
         out.close()
-        with self._news:
+        with self._news:  # one hold: fork() registers a child before this, or sees _gone after
             self._gone = True
             self._news.notify_all()
-            orphans = [c for c in self._children.values() if c.returncode is None]
-        # the template died before reporting them: they got its parent-death signal (SIGTERM)
-        while orphans:
-            for c in [c for c in orphans if not _alive(c.pid)]:
+            open_ = [c for c in self._children.values() if c.returncode is None]
+        self._bury(open_)
+
+    @staticmethod
+    def _bury(children: list[Forked]) -> None:
+        """The template died before reporting them: they got its parent-death signal (SIGTERM);
+        each ends when its process is gone."""
+        while children:
+            for c in [c for c in children if not _alive(c.pid)]:
                 c._end(-signal.SIGTERM)
-                orphans.remove(c)
+                children.remove(c)
             time.sleep(GONE_POLL)
+
+    @property
+    def gone(self) -> bool:
+        """The template has exited (its stdout has ended)."""
+        with self._news:
+            return self._gone
 
     def fork(self, name: str, argv: Sequence[str], log: str) -> Forked | None:
         """Start ``python -m experiments.cli *argv`` as the template's child; None if the
@@ -139,6 +150,8 @@ class Template:
                 child = self._children[pid] = Forked(pid)
                 if pid in self._early:
                     child._end(self._early.pop(pid))
+                if self._gone and child.returncode is None:  # its start came just before the end
+                    threading.Thread(target=self._bury, args=([child],), daemon=True).start()
                 return child
 
     def close(self) -> None:
@@ -151,11 +164,13 @@ class Template:
 
 
 def _say(text: str) -> None:
-    os.write(1, (text + "\n").encode())  # one small write to a pipe: never interleaved
+    with contextlib.suppress(OSError):  # the launcher is gone: the parent-death signal follows
+        os.write(1, (text + "\n").encode())  # one small write to a pipe: never interleaved
 
 
-def _child(req: dict[str, Any], template_fds: Sequence[int], setup: Callable[[], None]) -> None:
-    """In the forked child: become the agent process ``req`` describes, run it, exit."""
+def _child(argv: list[Any], log_path: str, template_fds: Sequence[int], setup: Callable[[], None]) -> None:
+    """In the forked child: become ``python -m experiments.cli *argv`` logging to ``log_path``,
+    run it, exit."""
     code: int = 1
     try:
         signal.set_wakeup_fd(-1)
@@ -166,23 +181,29 @@ def _child(req: dict[str, Any], template_fds: Sequence[int], setup: Callable[[],
             os.close(fd)
         os.setsid()  # its own session and process group, as start_new_session gave
         setup()  # the parent-death signal (exits at once if the template is gone already)
-        log = os.open(req["log"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        log = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         null = os.open(os.devnull, os.O_RDONLY)
         os.dup2(null, 0)
         os.dup2(log, 1)
         os.dup2(log, 2)
         os.close(log)
         os.close(null)
-        argv = [str(a) for a in req["argv"]]
-        sys.argv = ["experiments.cli", *argv]
+        args = [str(a) for a in argv]
+        sys.argv = ["experiments.cli", *args]
         import setproctitle
 
-        setproctitle.setproctitle(" ".join([sys.executable, "-m", "experiments.cli", *argv]))
+        setproctitle.setproctitle(" ".join([sys.executable, "-m", "experiments.cli", *args]))
         from experiments import cli
 
-        code = cli.main(argv)
+        code = cli.main(args)
     except SystemExit as e:
-        code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+        if isinstance(e.code, int):
+            code = e.code
+        elif e.code is None:
+            code = 0
+        else:  # as the interpreter does: the message on stderr, status 1
+            print(e.code, file=sys.stderr)
+            code = 1
     except BaseException:
         traceback.print_exc()
         code = 1
@@ -231,7 +252,12 @@ def serve() -> int:
             pending += chunk
             while b"\n" in pending:
                 line, pending = pending.split(b"\n", 1)
-                req = json.loads(line)
+                try:
+                    req = json.loads(line)
+                    name, argv, log = str(req["name"]), list(req["argv"]), str(req["log"])
+                except (ValueError, KeyError, TypeError) as e:  # the launcher writes none such
+                    print(f"forkserver: malformed request {line[:80]!r}: {e}", file=sys.stderr)
+                    continue
                 if stopping:
                     continue  # nothing starts after a stop
                 # no handler of ours may run in the child before it has its own (on_term would
@@ -239,10 +265,10 @@ def serve() -> int:
                 signal.pthread_sigmask(signal.SIG_BLOCK, HELD)
                 pid = os.fork()
                 if pid == 0:
-                    _child(req, (wake_r, wake_w), setup)
+                    _child(argv, log, (wake_r, wake_w), setup)
                 children.add(pid)
                 signal.pthread_sigmask(signal.SIG_UNBLOCK, HELD)
-                _say(f"started {req['name']} {pid}")
+                _say(f"started {name} {pid}")
         while children:
             try:
                 pid, status = os.waitpid(-1, os.WNOHANG)

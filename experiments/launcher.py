@@ -134,7 +134,19 @@ class Launch:
             p = self.template.fork(name, args, str(self.out / f"{name}.log"))
             if p is not None:
                 self.procs[name] = p
+            elif self.agent_failure is None:  # not stopped: the template died or did not answer
+                self.agent_failure = self._template_failure(f"could not start agent {name[len('agent-') :]}")
             return p
+
+    def _template_failure(self, what: str) -> str:
+        """One line: what failed, why the template says it did (the tail of its log)."""
+        t = self.template
+        status = t.proc.poll() if t is not None else None
+        state = f"exited with status {status}" if status is not None else "did not answer"
+        if status is not None and status < 0:
+            state = _describe(status)
+        tail = _tail(self.out / "forkserver.log", lines=1)
+        return f"{what}: the agents' template {state}" + (f": {tail}" if tail else "")
 
     def _snapshot(self) -> list[Child]:
         with self._procs_lock:
@@ -192,9 +204,12 @@ class Launch:
             if a in r.remote_agents:
                 continue
             agent = ["agent", "--run", r.run_id, "--id", a, "--connect", self.endpoint]
-            self._fork(f"agent-{a}", [*agent, *common, *access.get(a, [])])
+            if self._fork(f"agent-{a}", [*agent, *common, *access.get(a, [])]) is None:
+                break  # stopped, or the template failed (agent_failure says so)
         if self.template is not None:
             self.template.close()  # no more agents: it exits once they are all gone
+        if self.agent_failure is not None:
+            self.stop()
         if r.remote_agents:
             self.remote_command = remote_command(
                 r.run_id, self.endpoint, r.remote_agents, r.zenoh_config, self.credentials

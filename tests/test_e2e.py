@@ -100,10 +100,10 @@ def test_interrupt_leaves_no_process(tmp_path: Path, sig: int) -> None:
     p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 30
     kids: set[int] = set()
-    while time.monotonic() < deadline and len(kids) < 3:  # world + two agents
+    while time.monotonic() < deadline and len(kids) < 4:  # world, the agents' template, two agents
         kids = descendants(p.pid)
         time.sleep(0.1)
-    assert len(kids) >= 3, "the launcher never started its processes"
+    assert len(kids) >= 4, "the launcher never started its processes"
     time.sleep(2.0)  # mid-run
     p.send_signal(sig)
     p.wait(timeout=10)

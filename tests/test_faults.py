@@ -136,12 +136,14 @@ def test_killed_world_ends_every_agent_and_the_launcher_fails(tmp_path: Path) ->
     try:
         deadline = time.monotonic() + 30
         kids: set[int] = set()
-        while time.monotonic() < deadline and len(kids) < 3:
-            kids = descendants(p.pid)
+        world: list[int] = []
+        agents: list[int] = []
+        while time.monotonic() < deadline and (len(world) != 1 or len(agents) != 2):
+            kids = descendants(p.pid)  # the world, the agents' template, the agents (once titled)
+            world = [k for k in kids if "world" in cmdline(k)]
+            agents = [k for k in kids if "agent" in cmdline(k)]
             time.sleep(0.05)
         time.sleep(2.5)  # mid-run
-        world = [k for k in kids if "world" in cmdline(k)]
-        agents = [k for k in kids if "agent" in cmdline(k)]
         assert len(world) == 1 and len(agents) == 2
         t0 = time.monotonic()
         kill_all(world)

@@ -286,3 +286,24 @@ def test_100_agents_as_100_processes_run_50_ticks_and_leave_nothing(tmp_path: Pa
         assert set(AGENT_METRICS) <= set(m), aid
         assert len(m["net"]["links"]) == n - 1, aid  # a counter for every peer
     assert len(result["trajectory_sha256"]) == 64
+
+
+class _TemplateFails(launcher.Launch):
+    """As ``rasteirinho run``, except that the agents' template fails as it starts."""
+
+    def _popen(self, name: str, args: list[str], stdout: int | None = None, stdin: int | None = None):  # type: ignore[no-untyped-def]
+        if name == "forkserver":
+            args = [sys.executable, "-c", "import sys; sys.exit('forkserver: cannot start (simulated)')"]
+        return super()._popen(name, args, stdout, stdin)
+
+
+@pytest.mark.process  # through launcher.Launch
+def test_a_failed_agent_template_is_one_line_at_once(tmp_path: Path) -> None:
+    """No agent can start: the run stops at once (not after the join timeout, set long here),
+    naming the first agent it could not start and the template's last words."""
+    req = launcher.RunRequest(source="t3", out=tmp_path, join_timeout=600.0)
+    outcome = _watch(_TemplateFails(req, load_scenario("t3")))
+    assert outcome.status == 1
+    want = "could not start agent a: the agents' template exited with status 1: "
+    assert outcome.message == want + "forkserver: cannot start (simulated)", outcome.message
+    assert all(p.poll() is not None for p in outcome.processes)
