@@ -63,11 +63,6 @@ class Forked:
         assert self.returncode is not None
         return self.returncode
 
-    def send_signal(self, sig: int) -> None:
-        if self.returncode is None:
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.kill(self.pid, sig)
-
 
 def _alive(pid: int) -> bool:
     """Not exited (a zombie has exited), by ``/proc``: the template's children are not ours."""
@@ -123,12 +118,6 @@ class Template:
                 c._end(-signal.SIGTERM)
                 children.remove(c)
             time.sleep(GONE_POLL)
-
-    @property
-    def gone(self) -> bool:
-        """The template has exited (its stdout has ended)."""
-        with self._news:
-            return self._gone
 
     def fork(self, name: str, argv: Sequence[str], log: str) -> Forked | None:
         """Start ``python -m experiments.cli *argv`` as the template's child; None if the

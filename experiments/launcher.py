@@ -142,9 +142,7 @@ class Launch:
         """One line: what failed, why the template says it did (the tail of its log)."""
         t = self.template
         status = t.proc.poll() if t is not None else None
-        state = f"exited with status {status}" if status is not None else "did not answer"
-        if status is not None and status < 0:
-            state = _describe(status)
+        state = _describe(status) if status is not None else "did not answer"
         tail = _tail(self.out / "forkserver.log", lines=1)
         return f"{what}: the agents' template {state}" + (f": {tail}" if tail else "")
 
