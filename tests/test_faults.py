@@ -5,6 +5,7 @@ half-written result. Figures (detection times) are printed; run with ``-s`` to s
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -192,6 +193,30 @@ def test_stalled_agent_is_held_then_stopped_and_catches_up(tmp_path: Path) -> No
     assert not _still(truth.poses, "a", range(s, s + hold))
     assert _still(truth.poses, "a", range(s + hold + 1, r))
     assert not _still(truth.poses, "a", range(r, result["ticks"]))
+
+
+def test_world_stopped_while_awaiting_the_agents_leaving_writes_its_result_at_once(tmp_path: Path) -> None:
+    """Its ticks done, the world waits for the agents to leave and for their final Stats; a stop
+    then (the launcher's SIGTERM, which it follows with a SIGKILL after its grace period) must
+    not wait those out: the result goes to disk at once. Agent a, frozen, never leaves."""
+    world = ["--speed", "2", "--duration", "2", "--lockstep-timeout", "0.3", "--hold-limit", "0.5"]
+    run = ManualRun(tmp_path, world_args=world)
+    try:
+        run.wait_sim(0.5)
+        run.agents["a"].send_signal(signal.SIGSTOP)
+        assert run.agents["b"].wait(60) == 0  # it left: the world's ticks are done
+        t0 = time.monotonic()
+        run.world.send_signal(signal.SIGTERM)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            run.world.wait(10)
+        took = time.monotonic() - t0
+        result = json.loads(run.result_path.read_text())
+    finally:
+        run.close()
+    print(f"\nthe world ended {took:.2f} s after its SIGTERM")
+    # unstopped it waits 3 s for a to leave, then 2 s for a's final Stats
+    assert took < 2.0, took
+    assert result["completed"] and result["ticks"] == 20
 
 
 def _watch_tree(root: int, stop: threading.Event, seen: set[int]) -> None:

@@ -47,10 +47,14 @@ def wait_for(event: threading.Event, timeout: float, stop: threading.Event) -> b
     return True
 
 
-def wait_gone(anyone: Callable[[], bool], lock: threading.Lock, timeout: float) -> None:
-    """Wait up to ``timeout`` [s] until ``anyone()`` (asked under ``lock``) says no agent is left."""
+def wait_gone(
+    anyone: Callable[[], bool], lock: threading.Lock, timeout: float, stop: threading.Event
+) -> None:
+    """Wait up to ``timeout`` [s] until ``anyone()`` (asked under ``lock``) says no agent is left;
+    not at all once ``stop`` is set (stopped, the world writes its result at once: whoever stops
+    it kills it after a grace period, and the result must be on disk by then)."""
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+    while time.monotonic() < deadline and not stop.is_set():
         with lock:
             if not anyone():
                 return

@@ -240,10 +240,10 @@ class WorldRuntime:
             completed = not self._stop.is_set()
             state_pub.put(messages.encode(messages.RunState(phase="done", tick=self.sim.tick)))
             if completed:  # stopped: the launcher is stopping everyone; write the result now
-                wait_gone(self.roster.anyone, self._alive_lock, 3.0)
+                wait_gone(self.roster.anyone, self._alive_lock, 3.0, self._stop)
                 # each agent puts its final Stats before it undeclares its token: in case the
                 # token's going overtook it, a little more for those
-                wait_gone(self._finals_missing, self._stats_lock, FINAL_STATS_WAIT)
+                wait_gone(self._finals_missing, self._stats_lock, FINAL_STATS_WAIT, self._stop)
             token.undeclare()
         except JoinTimeoutError:
             started = False
