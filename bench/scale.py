@@ -1,7 +1,9 @@
 """Scale benchmark: N robots swapping sides (bench/swarm.py), every agent its own process, at
 --speed max. Per run: ticks/s, real-time factor (dt 0.1 s), launch-to-first-tick time, peak
 RSS of the world and of the agents, their peak PSS, the world's per-tick split (sense, wait,
-physics, relay), and the peer messages the agents published and heard per wall second.
+physics, relay), the CPU the world and the agents spend per tick while it ticks (user and
+system, from ``/proc/PID/stat``: on a saturated machine less noisy than ticks/s, which moves
+with whatever else runs), and the peer messages the agents published and heard per wall second.
 
 RSS counts every resident page a process maps, whole, also the libraries' pages (numpy, Zenoh,
 Python) and Zenoh's shared-memory pool that every process of the run maps too. PSS (``Pss`` of
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -55,6 +58,7 @@ class Figures:
     relay_us: float  # the peer messages' relay (world.relay; 0 before it existed)
     wait_us: float  # waiting for every command (agents' pipelines and messaging)
     physics_us: float  # physics and metrics
+    cpu_ms: float  # CPU of the world and every agent per tick while it ticks [ms]: user + system
     msgs_per_s: float  # peer messages the agents published per wall second
     heard_per_s: float  # peer messages the agents heard (one per receiver) per wall second
     sha: str
@@ -83,6 +87,16 @@ def _pss_mb(pid: int) -> float:
     return 0.0
 
 
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU of a process so far [s] (None once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def child(toml: str, out: str, zenoh_config: str = "") -> None:
     """Run once with whatever ``experiments`` the path gives (this tree or ``--against``'s)."""
     from experiments import launcher
@@ -96,19 +110,30 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
     peaks: dict[str, float] = {}
     pss: dict[str, float] = {}
     first: list[float] = []
+    sim_t = [0.0]  # the world's last progress line [s]
+    cpu: list[tuple[float, float]] = []  # (sim time, CPU of the world and agents so far [s])
     done = threading.Event()
 
     def sample() -> None:
-        while not done.wait(0.5):
+        while not done.wait(0.25):
+            t = sim_t[0]  # before the CPU: the CPU was spent on at least this much
+            used = [_cpu_s(p.pid) for name, p in list(launch.procs.items()) if name != "viz"]
+            if first and used and None not in used:  # ticking, and none has ended yet
+                cpu.append((t, sum(u for u in used if u is not None)))
             for name, p in list(launch.procs.items()):
                 peaks[name] = max(peaks.get(name, 0.0), _rss_mb(p.pid))
                 pss[name] = max(pss.get(name, 0.0), _pss_mb(p.pid))
+
+    def progress(t: float) -> None:
+        sim_t[0] = t
+        if not first:
+            first.append(time.monotonic() - t0)
 
     t0 = time.monotonic()
     threading.Thread(target=sample, daemon=True).start()
     try:
         launch.start()
-        outcome = launch.watch(lambda t: first.append(time.monotonic() - t0) if not first else None)
+        outcome = launch.watch(progress)
     finally:
         done.set()
         launch.kill_all()
@@ -116,6 +141,8 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
     if outcome.status != 0 or outcome.result is None:
         raise SystemExit(f"run failed: {outcome.message}")
     agents = [v for k, v in peaks.items() if k.startswith("agent-")]
+    ticks = (cpu[-1][0] - cpu[0][0]) / scenario.world.dt if len(cpu) > 1 else 0.0
+    cpu_ms = (cpu[-1][1] - cpu[0][1]) / ticks * 1e3 if ticks > 0 else float("nan")
     shares = [v for k, v in pss.items() if k.startswith("agent-")]
     print(
         json.dumps(
@@ -126,6 +153,7 @@ def child(toml: str, out: str, zenoh_config: str = "") -> None:
                 "agent_rss_mb": statistics.fmean(agents) if agents else 0.0,
                 "world_pss_mb": pss.get("world", 0.0),
                 "agent_pss_mb": statistics.fmean(shares) if shares else 0.0,
+                "cpu_ms": cpu_ms,
             }
         )
     )
@@ -250,6 +278,7 @@ def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) ->
         relay_us=tm.get("relay", 0.0),
         wait_us=tm["wait"],
         physics_us=tm["physics"],
+        cpu_ms=got.get("cpu_ms", float("nan")),
         msgs_per_s=sum(a["net"]["sent"] for a in r["agents"].values()) / r["wall_time"],
         heard_per_s=sum(a["net"]["received"] for a in r["agents"].values()) / r["wall_time"],
         sha=r["trajectory_sha256"][:12],
@@ -307,6 +336,7 @@ def main() -> None:
         "relay_us",
         "wait_us",
         "phys_us",
+        "cpu_ms",
         "msgs/s",
         "heard/s",
         "sha",
@@ -331,7 +361,7 @@ def main() -> None:
                     vals += (f"{f.world_rss_mb:.0f}", f"{f.agent_rss_mb:.0f}")
                     vals += (f"{f.world_pss_mb:.0f}", f"{f.agent_pss_mb:.0f}")
                     vals += (f"{f.sense_us:.0f}", f"{f.relay_us:.0f}")
-                    vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}")
+                    vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}", f"{f.cpu_ms:.1f}")
                     vals += (f"{f.msgs_per_s:.0f}", f"{f.heard_per_s:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
     if args.against:
@@ -347,7 +377,8 @@ def main() -> None:
 
             print(
                 f"  N={n}: ticks/s x{ratio('ticks_per_s'):.2f}, sense/tick x{ratio('sense_us'):.2f}, "
-                f"wait/tick x{ratio('wait_us'):.2f}, launch x{ratio('launch_s'):.2f}, "
+                f"wait/tick x{ratio('wait_us'):.2f}, CPU/tick x{ratio('cpu_ms'):.2f}, "
+                f"launch x{ratio('launch_s'):.2f}, "
                 f"agent RSS x{ratio('agent_rss_mb'):.2f} (PSS x{ratio('agent_pss_mb'):.2f}), "
                 f"world RSS x{ratio('world_rss_mb'):.2f} (PSS x{ratio('world_pss_mb'):.2f})"
             )
