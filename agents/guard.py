@@ -15,6 +15,8 @@ plausible one on an agent's keys; ``run --secure`` (Zenoh access control) is wha
 
 from __future__ import annotations
 
+import math
+import struct
 import threading
 
 import numpy as np
@@ -26,6 +28,7 @@ MAP_MARGIN = 5.0  # [m] how far outside the free-space bounds a peer's estimate 
 FIX_MARGIN = 10.0  # [m] the same for a position fix (outliers are offset by up to 2 m by default)
 SENSE_JUMP = 50  # [ticks] how far past the last Sense a new one may be (the world sends every tick)
 MAX_POINTS = 256  # obstacle points in one message
+FEW_POINTS = 32  # up to this many, an Obstacle's points are checked without numpy
 PEER_V_MAX = 5.0  # [m/s] no rasteirinho is that fast
 PEER_W_MAX = 20.0  # [rad/s]
 PEER_R_MAX = 2.0  # [m] body radius
@@ -51,6 +54,12 @@ class Rejections:
             return {f"{prefix}{k}": v for k, v in sorted(self._counts.items())}
 
 
+def float32(values: tuple[float, ...]) -> tuple[float, ...]:
+    """Each value rounded to the nearest float32, as numpy rounds a Python float it compares
+    with a float32 array."""
+    return struct.unpack(f"<{len(values)}f", struct.pack(f"<{len(values)}f", *values))
+
+
 class Guard:
     """Plausibility checks for one agent, from its configuration."""
 
@@ -59,6 +68,7 @@ class Guard:
         m, f = MAP_MARGIN, FIX_MARGIN
         self.box = (x0 - m, y0 - m, x1 + m, y1 + m)
         self.fix_box = (x0 - f, y0 - f, x1 + f, y1 + f)
+        self._box32 = float32(self.box)  # as numpy compares float32 points with it (NEP 50)
         self.dt = config.dt
         self.n_ticks = round(config.duration / config.dt)
         self.columns = len(config.angles)
@@ -109,10 +119,27 @@ class Guard:
             return None
         if len(msg.points) % 8 or len(msg.points) // 8 > MAX_POINTS:
             return "bad-points"
-        pts = np.frombuffer(msg.points, dtype="<f4").reshape(-1, 2)
+        if len(msg.points) <= 8 * FEW_POINTS:  # a face's few points: numpy's calls cost more
+            return self._few_points(msg.points)
+        return self._points(msg.points)
+
+    def _points(self, points: bytes) -> str | None:
+        pts = np.frombuffer(points, dtype="<f4").reshape(-1, 2)
         if not np.isfinite(pts).all():
             return "non-finite"
         x0, y0, x1, y1 = self.box
         if ((pts[:, 0] < x0) | (pts[:, 0] > x1) | (pts[:, 1] < y0) | (pts[:, 1] > y1)).any():
+            return "implausible-points"
+        return None
+
+    def _few_points(self, points: bytes) -> str | None:
+        """``peer``'s point checks, the same verdicts, without numpy: float32 widens exactly,
+        and the box is compared rounded to float32, as numpy compares it."""
+        values = struct.unpack(f"<{len(points) // 4}f", points)
+        if not all(map(math.isfinite, values)):
+            return "non-finite"
+        x0, y0, x1, y1 = self._box32
+        xs, ys = values[0::2], values[1::2]
+        if xs and (min(xs) < x0 or max(xs) > x1 or min(ys) < y0 or max(ys) > y1):
             return "implausible-points"
         return None

@@ -18,11 +18,17 @@ from comms.keys import Keys
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
 
 
-def _decode_peer(payload: bytes, topic: str) -> PeerMessage:
-    """A peer message of ``topic``'s kind, strictly decoded (``messages.DecodeError`` otherwise)."""
+def _decode_peer(item: messages.Carried, topic: str) -> PeerMessage:
+    """A peer message of ``topic``'s kind, strictly decoded (``messages.DecodeError`` otherwise)
+    from its payload, or from the map a ``Relay`` carried it as."""
+    if type(item) is bytes:
+        if topic == "pose":
+            return messages.decode(item, messages.Pose)
+        return messages.decode(item, messages.Obstacle)
+    assert isinstance(item, dict)  # a Relay's decode let only maps and bytes through
     if topic == "pose":
-        return messages.decode(payload, messages.Pose)
-    return messages.decode(payload, messages.Obstacle)
+        return messages.decode_map(item, messages.Pose)
+    return messages.decode_map(item, messages.Obstacle)
 
 
 SEQ_SLACK = 16  # a peer's sequence may run this far past the last one heard in order from it
@@ -63,6 +69,7 @@ class Inbox:
         self._subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]] | None = None
         self._source: zenoh.Handler[zenoh.Sample] | None = None
         self._relayed = False  # the source carries the world's Relay samples, not peer samples
+        self._parts: dict[str, tuple[str, str]] = {}  # key -> (topic, sender), for known senders
 
     def attach(
         self, subscriber: zenoh.Subscriber[zenoh.Handler[zenoh.Sample]], relayed: bool = False
@@ -90,11 +97,13 @@ class Inbox:
         except messages.DecodeError as e:
             self.rejections.add(e.reason)
             return
-        if len(relay.keys) != len(relay.payloads):
+        if len(relay.keys) != len(relay.messages):
             self.rejections.add("bad-relay")
             return
-        for key, body in zip(relay.keys, relay.payloads, strict=True):
-            self.on_payload(key, body)
+        with self._cond:
+            for key, item in zip(relay.keys, relay.messages, strict=True):
+                self._hear(key, item)
+            self._cond.notify_all()
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -119,46 +128,67 @@ class Inbox:
 
     def on_payload(self, key: str, payload: bytes) -> None:
         """One peer message, as published on ``key`` (``net/<topic>/<sender>``)."""
-        parts = Keys.net_parts(key)
+        with self._cond:
+            if self._hear(key, payload):
+                self._cond.notify_all()
+
+    def _hear(self, key: str, item: messages.Carried) -> bool:
+        """Check and buffer one message (under the lock); whether it was taken."""
+        parts = self._parts.get(key)
         if parts is None:
-            self.rejections.add("bad-key")
-            return
+            parts = self._parse(key)
+            if parts is None:
+                self.rejections.add("bad-key")
+                return False
         topic, sender = parts
         if sender == self.me:
-            return
+            return False
         if topic not in _KINDS:
             self.rejections.add("unknown-topic")
-            return
+            return False
         if sender not in self._pending:
             self.rejections.add("unknown-sender")
-            return
+            return False
         try:
-            msg = _decode_peer(payload, topic)
+            msg = _decode_peer(item, topic)
         except messages.DecodeError as e:
             self.rejections.add(e.reason)
-            return
+            return False
         if msg.sender != sender:
             self.rejections.add("spoofed-sender")
-            return
+            return False
         reason = self.guard.peer(msg) if self.guard is not None else None
         if reason is not None:
             self.rejections.add(reason)
-            return
-        with self._cond:
-            pending = self._pending[sender]
-            if msg.seq <= self._upto[sender] or msg.seq in pending:
-                self.rejections.add("stale-seq")
-                return
-            if self._started and msg.seq > max(self._upto[sender], self._floor[sender]) + SEQ_SLACK:
-                self.rejections.add("seq-jump")
-                return
-            if len(pending) >= MAX_PENDING:
-                self.rejections.add("inbox-full")
-                return
-            pending[msg.seq] = (topic, msg)
-            self._seen[sender] = max(self._seen[sender], msg.seq)
-            self._advance(sender)
-            self._cond.notify_all()
+            return False
+        pending = self._pending[sender]
+        if msg.seq <= self._upto[sender] or msg.seq in pending:
+            self.rejections.add("stale-seq")
+            return False
+        if self._started and msg.seq > max(self._upto[sender], self._floor[sender]) + SEQ_SLACK:
+            self.rejections.add("seq-jump")
+            return False
+        if len(pending) >= MAX_PENDING:
+            self.rejections.add("inbox-full")
+            return False
+        pending[msg.seq] = (topic, msg)
+        self._seen[sender] = max(self._seen[sender], msg.seq)
+        self._advance(sender)
+        return True
+
+    def _parse(self, key: str) -> tuple[str, str] | None:
+        """``Keys.net_parts``, remembered for the keys the run's agents publish on (each hears
+        the same few every tick); any other key is data, parsed each time, and the memory is
+        bounded whatever keys come (a run's name is not part of the check)."""
+        parts = Keys.net_parts(key)
+        if (
+            parts is not None
+            and parts[0] in _KINDS
+            and (parts[1] in self._pending or parts[1] == self.me)
+            and len(self._parts) < len(_KINDS) * (len(self._pending) + 1)
+        ):
+            self._parts[key] = parts
+        return parts
 
     def wait(self, watermarks: dict[str, int], timeout: float) -> bool:
         """Block until every seq up to each peer's watermark is heard (or ``timeout`` [s])."""

@@ -96,12 +96,18 @@ def child(path: str, rounds: int) -> None:
     guard = Guard(config)
     me, ticks = rec["me"], rec["ticks"]
     run = "bench"
-    relays = [  # lockstep: each tick's messages reach the agent in one Relay (world.relay)
-        messages.encode(
-            messages.Relay(
-                i, tuple(f"rst/{run}/net/{k}/{a}" for k, a, _ in tick), tuple(b for _, _, b in tick)
-            )
-        )
+    try:  # lockstep: each tick's messages reach the agent in one Relay, as this tree's world packs it
+        from world.relay import carried, pack
+
+        def make_relay(i: int, keys: list[str], payloads: list[bytes]) -> bytes:
+            return pack(i, keys, [carried(b) for b in payloads])
+    except ImportError:  # a tree from before world.relay.pack: the Relay's plain encoding
+
+        def make_relay(i: int, keys: list[str], payloads: list[bytes]) -> bytes:
+            return messages.encode(messages.Relay(i, tuple(keys), tuple(payloads)))
+
+    relays = [
+        make_relay(i, [f"rst/{run}/net/{k}/{a}" for k, a, _ in tick], [b for _, _, b in tick])
         for i, tick in enumerate(ticks)
     ]
     kinds: dict[str, Any] = {"pose": messages.Pose, "obstacle": messages.Obstacle}  # as agents.inbox

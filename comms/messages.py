@@ -23,6 +23,7 @@ import msgpack
 import numpy as np
 
 MAX_PAYLOAD = 1 << 20  # [bytes] anything larger is rejected before unpacking
+Carried = dict[str, Any] | bytes  # a relayed message: its unpacked map, or the payload as published
 MAX_DEPTH = 8  # nesting limit for free-form (``Json``) fields
 
 Json = Any  # a free-form msgpack value: None, bool, int, finite float, str, bytes, list, dict[str, ...]
@@ -135,13 +136,19 @@ class Obstacle:
 class Relay:
     """World -> agents, lockstep: the peer messages (``net/<topic>/<sender>`` samples) the world
     heard since its last relay, as they came, one sample for all of them. Each receiver takes
-    them one by one as if it had heard them itself (``agents.inbox``)."""
+    them one by one as if it had heard them itself (``agents.inbox``).
+
+    A message that is one msgpack map within ``MAX_PAYLOAD`` travels as that map: the world
+    embeds its sender's bytes untouched (``world.relay.pack``), so the receiver unpacks the whole
+    relay at once and then decodes each map (``decode_map``) exactly as it would have decoded
+    the sample. Any other payload travels as the bytes it was, and is decoded, or refused, as
+    the sample would have been."""
 
     KIND: ClassVar[str] = "relay"
-    VERSION: ClassVar[int] = 1
+    VERSION: ClassVar[int] = 2
     tick: int  # the tick whose Senses follow
     keys: tuple[str, ...]  # each message's Zenoh key
-    payloads: tuple[bytes, ...]  # each message as its sender published it, in the same order
+    messages: tuple[Carried, ...]  # each message (as above), in the same order
 
 
 @dataclass(frozen=True, slots=True)
@@ -271,8 +278,16 @@ def _check_json(v: Any, field: str, depth: int = 0) -> Any:
     _fail(field, "a msgpack value", v)
 
 
+def _check_carried(v: Any, field: str) -> Any:
+    if type(v) is dict or type(v) is bytes:  # a map's fields are its own decode's to check
+        return v
+    _fail(field, "map or bytes", v)
+
+
 def _checker(t: Any) -> Check:
     """Build the strict check-and-convert function for one annotated type."""
+    if t == Carried:
+        return _check_carried
     if t is Any:
         return _check_json
     if t is float:
@@ -290,12 +305,17 @@ def _checker(t: Any) -> Check:
         return lambda v, f: None if v is None else inner_check(v, f)
     if origin is tuple:
         item = _checker(args[0])
-        ints = item is _check_int
+        # the common cases, checked with no call per item: ints, strs (a Relay's keys), and a
+        # Relay's messages
+        plain = {_check_int: int, _simple(str): str}.get(item)
+        carried = item is _check_carried
 
         def check_tuple(v: Any, f: str) -> tuple[Any, ...]:
             if type(v) is not list:
                 _fail(f, "array", v)
-            if ints and not [x for x in v if type(x) is not int]:  # the common case: no call per item
+            if plain is not None and not [x for x in v if type(x) is not plain]:
+                return tuple(v)
+            if carried and not [x for x in v if type(x) is not dict and type(x) is not bytes]:
                 return tuple(v)
             return tuple(item(x, f) for x in v)
 
@@ -456,6 +476,12 @@ def decode(payload: bytes, expect: type[M] | None = None) -> M:
         raise DecodeError("malformed", f"not msgpack ({type(exc).__name__})") from None
     if type(body) is not dict:
         raise DecodeError("malformed", f"top level is {type(body).__name__}, not a map")
+    return decode_map(body, expect)
+
+
+def decode_map(body: dict[str, Any], expect: type[M] | None = None) -> M:
+    """:func:`decode` of a payload already unpacked into ``body`` (which it consumes): a
+    relayed map (``Relay``) is decoded, or refused, as its sample would have been."""
     kind, version = body.pop("kind", None), body.pop("version", None)
     schema = _SCHEMAS.get(kind) if type(kind) is str else None
     if schema is None:

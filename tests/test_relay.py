@@ -8,6 +8,9 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+import msgpack
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from support import Payload, Sample
 
 from agents.inbox import Inbox
@@ -52,13 +55,26 @@ def _relay(items: list[tuple[str, bytes]]) -> tuple[relay.Relay, _Pub, list[str]
     return relay.Relay(_Subscriber(channel), pub, ("a", "b", "c"), counted.append), pub, counted  # type: ignore[arg-type]
 
 
+def _as_carried(items: list[tuple[str, bytes]]) -> list[tuple[str, object]]:
+    """What a relay's decode holds for each message: its map, or the bytes that are none."""
+    out: list[tuple[str, object]] = []
+    for k, p in items:
+        try:
+            body = msgpack.unpackb(p, raw=False, strict_map_key=True)
+        except Exception:
+            body = None
+        out.append((k, body if type(body) is dict else p))
+    return out
+
+
 def test_the_relay_passes_every_message_on_untouched_in_order_once() -> None:
     items = [_pose("b", 0), _pose("c", 0), (K.net("pose", "b"), b"\xc1garbage"), _pose("b", 1)]
     r, pub, counted = _relay(items)
     assert r.publish(tick=4) == 4
     (sent,) = pub.puts
     got = messages.decode(sent, messages.Relay)
-    assert got.tick == 4 and list(zip(got.keys, got.payloads, strict=True)) == items
+    assert got.tick == 4 and list(zip(got.keys, got.messages, strict=True)) == _as_carried(items)
+    assert all(p in sent for _, p in items)  # each sender's bytes, spliced in as they came
     assert r.publish(tick=5) == 0 and len(pub.puts) == 1  # nothing held: nothing sent
     assert counted == []
 
@@ -70,7 +86,7 @@ def test_the_relay_splits_what_would_not_fit_one_payload() -> None:
     assert r.publish(tick=1) == len(items)
     parts = [messages.decode(p, messages.Relay) for p in pub.puts]
     assert len(parts) > 1 and all(len(p) <= messages.MAX_PAYLOAD for p in pub.puts)
-    assert [kp for part in parts for kp in zip(part.keys, part.payloads, strict=True)] == items
+    assert [kp for part in parts for kp in zip(part.keys, part.messages, strict=True)] == _as_carried(items)
 
 
 def test_a_flooding_sender_loses_only_its_own_messages() -> None:
@@ -140,3 +156,69 @@ def test_the_relay_drains_zenohs_channel_between_ticks() -> None:
     finally:
         r.close()
     assert r.publish(tick=1) == 5
+
+
+def _payloads() -> st.SearchStrategy[bytes]:
+    """Peer payloads good and bad: messages, maps one edit away from one, other msgpack, garbage."""
+    pose = st.builds(
+        lambda s, q, x, r: {
+            "kind": "pose", "version": 1, "sender": s, "seq": q, "t": 0.1 * q, "x": x, "y": 1.0,
+            "theta": 0.0, "v": 0.1, "w": 0.0, "radius": r,
+        },
+        st.sampled_from(["a", "b", "c", "x"]), st.integers(-1, 20), st.floats(allow_nan=True),
+        st.floats(-1, 1),
+    )  # fmt: skip
+    obstacle = st.builds(
+        lambda s, q, pts: {"kind": "obstacle", "version": 1, "sender": s, "seq": q, "t": 0.5, "points": pts},
+        st.sampled_from(["b", "c"]),
+        st.integers(0, 20),
+        st.binary(max_size=40),
+    )
+    edit = st.sampled_from([None, "drop", "extra", "type", "version", "kind"])
+
+    def edited(body: dict, how: str | None) -> bytes:
+        body = dict(body)
+        if how == "drop":
+            body.pop("seq")
+        elif how == "extra":
+            body["more"] = 1
+        elif how == "type":
+            body["t"] = "late"
+        elif how == "version":
+            body["version"] = 9
+        elif how == "kind":
+            body["kind"] = "pose" if body["kind"] == "obstacle" else "obstacle"
+        return msgpack.packb(body, use_bin_type=True)
+
+    maps = st.builds(edited, st.one_of(pose, obstacle), edit)
+    small = st.integers(-(2**63), 2**64 - 1)
+    other = st.one_of(small, st.lists(small, max_size=3), st.binary(max_size=8))
+    return st.one_of(maps, other.map(lambda v: msgpack.packb(v, use_bin_type=True)), st.binary(max_size=24))
+
+
+@settings(max_examples=200, deadline=None, database=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([K.net("pose", "b"), K.net("obstacle", "c"), K.net("pose", "c"),
+                             K.net("pose", "a"), K.net("sound", "b"), "rst/r9/net/pose/b", "b"]),
+            _payloads(),
+        ),
+        max_size=12,
+    )
+)  # fmt: skip
+def test_whatever_peers_send_a_relay_is_heard_as_its_samples_would_be(items: list[tuple[str, bytes]]) -> None:
+    """The relay embeds the maps and carries the rest as bytes: the receiver's refusals, by
+    reason, and what it buffers are those of hearing each sample itself."""
+    r, pub, _ = _relay(items)
+    r.publish(tick=1)
+    relayed, direct = Inbox("a", ("b", "c")), Inbox("a", ("b", "c"))
+    for inbox in (relayed, direct):
+        inbox.start({"b": -1, "c": -1})
+    for sent in pub.puts:
+        relayed.on_relay(sent)
+    for key, payload in items:
+        direct.on_sample(Sample(key, Payload(payload)))  # type: ignore[arg-type]
+    assert relayed.rejected == direct.rejected
+    marks = {"b": 30, "c": 30}
+    assert relayed.drain(marks) == direct.drain(marks)

@@ -15,6 +15,12 @@ comes, while the commands reach the world's loop through a callback (a thread of
 the time the loop holds every command of tick k-1 the messages they name are in the channel; and
 the relay goes out before the Senses, over each agent's link, also at the same priority.
 
+Wire: a payload that is one msgpack map within ``MAX_PAYLOAD`` is embedded in the relay as
+those same bytes, so a receiver unpacks the relay and every such message in one call and then
+checks each map as it would the sample (``messages.decode_map``); the world checks only that
+much (one unpack per message, not one per message and receiver). Anything else, garbage
+included, is carried as the bytes it was and refused by each receiver as the sample would be.
+
 Floods: a FIFO channel that fills blocks Zenoh's receiving threads, so a thread of ours drains it
 every ``DRAIN_PERIOD`` (under the same lock as ``publish``'s last drain, so nothing is taken out
 of order). What one relay holds is bounded per key (a flooding sender loses only its own
@@ -26,6 +32,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterable
 
+import msgpack
 import zenoh
 
 from comms import messages
@@ -87,6 +94,7 @@ class Relay:
             self._hold(str(sample.key_expr), sample.payload.to_bytes())
 
     def _hold(self, key: str, payload: bytes) -> None:
+        payload = carried(payload)
         n = self._per_key.get(key, 0)
         parts = Keys.net_parts(key)
         foreign = parts is None or parts[1] not in self._agents
@@ -116,5 +124,31 @@ class Relay:
             self._put(tick, keys[start:], payloads[start:])
         return len(keys)
 
-    def _put(self, tick: int, keys: list[str], payloads: list[bytes]) -> None:
-        self._pub.put(messages.encode(messages.Relay(tick, tuple(keys), tuple(payloads))))
+    def _put(self, tick: int, keys: list[str], items: list[bytes]) -> None:
+        self._pub.put(pack(tick, keys, items))
+
+
+def carried(payload: bytes) -> bytes:
+    """A payload as a relay carries it: itself when it is one msgpack map that ``messages.decode``
+    would unpack (within ``MAX_PAYLOAD``), else packed as msgpack bytes."""
+    if len(payload) <= messages.MAX_PAYLOAD:
+        try:
+            if type(msgpack.unpackb(payload, raw=False, strict_map_key=True)) is dict:
+                return payload
+        except Exception:  # msgpack raises several unrelated types for garbage
+            pass
+    return msgpack.packb(payload, use_bin_type=True)
+
+
+def pack(tick: int, keys: list[str], items: list[bytes]) -> bytes:
+    """A ``Relay`` of the ``carried`` items, each spliced in as it is (none re-encoded); it
+    decodes to ``messages.Relay(tick, keys, <each item unpacked>)``."""
+    packer = msgpack.Packer(use_bin_type=True)  # one per call: the drain thread packs too
+    head = {"kind": messages.Relay.KIND, "version": messages.Relay.VERSION, "tick": tick, "keys": keys}
+    out = bytearray(packer.pack_map_header(len(head) + 1))
+    for name, value in head.items():
+        out += packer.pack(name) + packer.pack(value)
+    out += packer.pack("messages") + packer.pack_array_header(len(items))
+    for item in items:
+        out += item
+    return bytes(out)
