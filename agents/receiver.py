@@ -103,6 +103,7 @@ class Receiver:
         final: bool = False,
         rejected: Mapping[str, int] | None = None,
         transport: messages.Json = None,
+        cpu_us: Mapping[str, float] | None = None,
     ) -> messages.Stats:
         """The agent's statistics so far, as of the Sense of ``tick`` (``final``: its last)."""
         return messages.Stats(
@@ -118,4 +119,5 @@ class Receiver:
             plan_calls=self.clock.calls,
             plan_us_total=self.clock.total_us,
             plan_us_max=self.clock.max_us,
+            cpu_us=dict(cpu_us) if cpu_us is not None else {},
         )

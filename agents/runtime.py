@@ -82,6 +82,8 @@ class AgentRuntime:
         self._inbox: Inbox | None = None
         self.watermark_timeouts = 0
         self.skipped_ticks = 0
+        # this agent's main thread's CPU per phase of its ticks [µs], and the ticks (Stats.cpu_us)
+        self.cpu_us = {"intake": 0.0, "pipeline": 0.0, "publish": 0.0, "ticks": 0.0}
         self._last: tuple[int, pipeline.AgentState] | None = None  # newest Sense's tick, state after it
         self.net_endpoint: str | None = None  # realtime: the world's UDP endpoint for peer traffic
         self.net_links: list[dict[str, str]] = []  # realtime: the peer-traffic links Zenoh reports
@@ -255,7 +257,8 @@ class AgentRuntime:
             inbox.pump()  # what has come since the tick's wait is counted too
             tick, state = self._last
             transport = {"links": self.net_links, "lost": inbox.gaps()} if realtime else None
-            stats_pub.put(messages.encode(receiver.stats(tick, state, final, self.rejected, transport)))
+            stats = receiver.stats(tick, state, final, self.rejected, transport, self.cpu_us)
+            stats_pub.put(messages.encode(stats))
 
         try:
             return self._steps(config, inbox, receiver, cmd_pub, net_pub, tele_pub, publish_stats, every)
@@ -277,6 +280,7 @@ class AgentRuntime:
         first = True
         done = False
         realtime = self.net_endpoint is not None
+        cpu, clock = self.cpu_us, time.thread_time  # this thread's CPU [s]
         while not self._stop.is_set():
             try:
                 sense = self._sense.get(timeout=0.1)
@@ -290,6 +294,7 @@ class AgentRuntime:
             while not realtime and not self._sense.empty():  # behind (stopped, then continued):
                 sense = self._sense.get_nowait()  # act on the newest
                 self.skipped_ticks += 1
+            t0 = clock()
             if first:  # what came before it is buffered, then bounded by its watermarks
                 inbox.pump()
                 inbox.start(sense.watermarks)
@@ -301,11 +306,19 @@ class AgentRuntime:
                 upto = sense.watermarks
                 if not inbox.wait(upto, self.opts.watermark_timeout):
                     self.watermark_timeouts += 1
-            state, out = receiver.step(state, sense, inbox.drain(upto))
+            heard = inbox.drain(upto)
+            t1 = clock()
+            state, out = receiver.step(state, sense, heard)
             self._last = (sense.tick, state)
+            t2 = clock()
             for m in out.net:
                 net_pub[m.KIND].put(messages.encode(m))
             cmd_pub.put(messages.encode(receiver.command(sense.tick, state, out)))
+            t3 = clock()
+            cpu["intake"] += (t1 - t0) * 1e6
+            cpu["pipeline"] += (t2 - t1) * 1e6
+            cpu["publish"] += (t3 - t2) * 1e6
+            cpu["ticks"] += 1
             if sense.tick % every == 0 or (out.done and not done):
                 publish_stats(False)
             done = done or out.done

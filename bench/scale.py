@@ -3,7 +3,10 @@
 RSS of the world and of the agents, their peak PSS, the world's per-tick split (sense, wait,
 physics, relay), the CPU the world and the agents spend per tick while it ticks (user and
 system, from ``/proc/PID/stat``: on a saturated machine less noisy than ticks/s, which moves
-with whatever else runs), and the peer messages the agents published and heard per wall second.
+with whatever else runs), an agent's main-thread CPU per tick split into hearing its peers
+(``a_intake``), its pipeline (``a_pipe``) and publishing (``a_publish``) [us], mean over the
+agents (``result.json``'s ``agent_cpu``), and the peer messages the agents published and heard
+per wall second.
 
 RSS counts every resident page a process maps, whole, also the libraries' pages (numpy, Zenoh,
 Python) and Zenoh's shared-memory pool that every process of the run maps too. PSS (``Pss`` of
@@ -59,6 +62,11 @@ class Figures:
     wait_us: float  # waiting for every command (agents' pipelines and messaging)
     physics_us: float  # physics and metrics
     cpu_ms: float  # CPU of the world and every agent per tick while it ticks [ms]: user + system
+    # an agent's main thread's CPU per tick [us], mean over agents (result.json's agent_cpu; NaN
+    # for a tree from before it): hearing its peers, its pipeline, encoding and putting
+    intake_us: float
+    pipeline_us: float
+    publish_us: float
     msgs_per_s: float  # peer messages the agents published per wall second
     heard_per_s: float  # peer messages the agents heard (one per receiver) per wall second
     sha: str
@@ -279,6 +287,9 @@ def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) ->
         wait_us=tm["wait"],
         physics_us=tm["physics"],
         cpu_ms=got.get("cpu_ms", float("nan")),
+        intake_us=(r.get("agent_cpu") or {}).get("intake", float("nan")),
+        pipeline_us=(r.get("agent_cpu") or {}).get("pipeline", float("nan")),
+        publish_us=(r.get("agent_cpu") or {}).get("publish", float("nan")),
         msgs_per_s=sum(a["net"]["sent"] for a in r["agents"].values()) / r["wall_time"],
         heard_per_s=sum(a["net"]["received"] for a in r["agents"].values()) / r["wall_time"],
         sha=r["trajectory_sha256"][:12],
@@ -337,6 +348,9 @@ def main() -> None:
         "wait_us",
         "phys_us",
         "cpu_ms",
+        "a_intake",
+        "a_pipe",
+        "a_publish",
         "msgs/s",
         "heard/s",
         "sha",
@@ -362,6 +376,7 @@ def main() -> None:
                     vals += (f"{f.world_pss_mb:.0f}", f"{f.agent_pss_mb:.0f}")
                     vals += (f"{f.sense_us:.0f}", f"{f.relay_us:.0f}")
                     vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}", f"{f.cpu_ms:.1f}")
+                    vals += (f"{f.intake_us:.0f}", f"{f.pipeline_us:.0f}", f"{f.publish_us:.0f}")
                     vals += (f"{f.msgs_per_s:.0f}", f"{f.heard_per_s:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
     if args.against:

@@ -101,6 +101,10 @@ class Stats:
     plan_calls: int = 0
     plan_us_total: float = 0.0
     plan_us_max: float = 0.0
+    # the CPU the agent's main thread has spent so far per phase of its ticks [µs] ("intake":
+    # hearing its peers, "pipeline": the tick itself, "publish": encoding and putting what it
+    # sends), and "ticks", the Senses it acted on; measured, so not reproducible either
+    cpu_us: dict[str, float] = dataclasses.field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)

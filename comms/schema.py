@@ -199,6 +199,9 @@ class RunResult:
     overruns: int | None = None
     timing: dict[str, float] | None = None  # [us/tick] per phase of the world's loop
     tick_ms: dict[str, float] | None = None  # world's wall time per tick [ms]: p50, p90, p99, max
+    # [us/tick] the agents' main threads' CPU per phase of their ticks, mean over the agents that
+    # reported it (messages.Stats.cpu_us): intake, pipeline, publish
+    agent_cpu: dict[str, float] | None = None
     rejected: dict[str, int] | None = None  # commands refused, by reason
     commands: dict[str, int] | None = None  # accepted per agent
     events: tuple[dict[str, Json], ...] | None = None  # crashes, rejoins, stalls, in order

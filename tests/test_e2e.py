@@ -40,6 +40,9 @@ def test_two_agents_arrive_without_touching(run_cli, name: str) -> None:
     for m in r.result["agents"].values():
         assert m["min_agent_distance"] > 2 * 0.2 + 0.1
         assert m["net"]["received"] > 0  # they really heard each other
+    # the agents' own CPU split per tick reached the result: every phase took some
+    cpu = r.result["agent_cpu"]
+    assert set(cpu) == {"intake", "pipeline", "publish"} and min(cpu.values()) > 0.0, cpu
 
 
 def test_t1_arrives_without_collision(run_cli) -> None:

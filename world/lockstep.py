@@ -51,6 +51,7 @@ class Intake:
         track.rejected = dict(stats.rejected)
         track.fixes = dict(stats.fixes)
         track.plan = (stats.plan_calls, stats.plan_us_total, stats.plan_us_max)
+        track.cpu = dict(stats.cpu_us)
         if isinstance(stats.transport, dict):
             track.transport = stats.transport
 

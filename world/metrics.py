@@ -50,6 +50,7 @@ class AgentTrack:
     rejected: dict[str, int] = field(default_factory=dict)  # messages the agent refused, by reason
     fixes: dict[str, int] = field(default_factory=dict)  # the agent's fix counters (Stats.fixes)
     plan: tuple[int, float, float] = (0, 0.0, 0.0)  # planner calls, their total and longest [µs] (Stats)
+    cpu: dict[str, float] = field(default_factory=dict)  # the agent's CPU per phase [µs] (Stats.cpu_us)
     loc_lost_time: float = 0.0  # sim time the position estimate was off by more than LOC_TOLERANCE [s]
     false_done: bool = False  # declared itself done while truly farther than ARRIVE_RADIUS from the goal
     v_cmd: float | None = None  # last commanded speed [m/s]

@@ -424,6 +424,17 @@ class WorldRuntime:
         p50, p90, p99 = np.percentile(ms, [50, 90, 99])
         return {"p50": float(p50), "p90": float(p90), "p99": float(p99), "max": float(ms.max())}
 
+    def _agent_cpu(self) -> dict[str, float] | None:
+        """The agents' CPU per tick by phase [µs], mean over those that reported it (their Stats)."""
+        per = [
+            {k: v / cpu["ticks"] for k, v in cpu.items() if k != "ticks"}
+            for cpu in (t.cpu for t in self.sim.metrics.tracks.values())
+            if cpu.get("ticks", 0) > 0
+        ]
+        if not per:
+            return None
+        return {k: sum(p.get(k, 0.0) for p in per) / len(per) for k in sorted(per[0])}
+
     def _rejected(self) -> dict[str, int]:
         with self._count_lock:
             return dict(sorted(self.rejected.items()))
@@ -443,6 +454,7 @@ class WorldRuntime:
             overruns=self.overruns,
             timing={k: v / max(1, self.sim.tick) * 1e6 for k, v in self.timing.items()},  # [us/tick]
             tick_ms=self._tick_percentiles(),
+            agent_cpu=self._agent_cpu(),
             rejected=self._rejected(),
             commands=dict(self.intake.commands),
             events=tuple(self.events),
