@@ -83,7 +83,7 @@ class AgentRuntime:
         self.watermark_timeouts = 0
         self.skipped_ticks = 0
         # this agent's main thread's CPU per phase of its ticks [µs], and the ticks (Stats.cpu_us)
-        self.cpu_us = {"intake": 0.0, "pipeline": 0.0, "publish": 0.0, "ticks": 0.0}
+        self.cpu_us = {"intake": 0.0, "pipeline": 0.0, "publish": 0.0, "other": 0.0, "ticks": 0.0}
         self._last: tuple[int, pipeline.AgentState] | None = None  # newest Sense's tick, state after it
         self.net_endpoint: str | None = None  # realtime: the world's UDP endpoint for peer traffic
         self.net_links: list[dict[str, str]] = []  # realtime: the peer-traffic links Zenoh reports
@@ -281,6 +281,7 @@ class AgentRuntime:
         done = False
         realtime = self.net_endpoint is not None
         cpu, clock = self.cpu_us, time.thread_time  # this thread's CPU [s]
+        t3 = None  # when the last tick's publishing ended
         while not self._stop.is_set():
             try:
                 sense = self._sense.get(timeout=0.1)
@@ -295,6 +296,8 @@ class AgentRuntime:
                 sense = self._sense.get_nowait()  # act on the newest
                 self.skipped_ticks += 1
             t0 = clock()
+            if t3 is not None:  # its Stats and telemetry, then waiting for and taking this Sense
+                cpu["other"] += (t0 - t3) * 1e6
             if first:  # what came before it is buffered, then bounded by its watermarks
                 inbox.pump()
                 inbox.start(sense.watermarks)

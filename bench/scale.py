@@ -4,9 +4,10 @@ RSS of the world and of the agents, their peak PSS, the world's per-tick split (
 physics, relay), the CPU the world and the agents spend per tick while it ticks (user and
 system, from ``/proc/PID/stat``: on a saturated machine less noisy than ticks/s, which moves
 with whatever else runs), an agent's main-thread CPU per tick split into hearing its peers
-(``a_intake``), its pipeline (``a_pipe``) and publishing (``a_publish``) [us], mean over the
-agents (``result.json``'s ``agent_cpu``), and the peer messages the agents published and heard
-per wall second.
+(``a_intake``), its pipeline (``a_pipe``), publishing (``a_publish``) and the rest of its loop
+(``a_other``: its Stats, telemetry, taking the next Sense) [us], mean over the agents
+(``result.json``'s ``agent_cpu``), and the peer messages the agents published and heard per wall
+second.
 
 RSS counts every resident page a process maps, whole, also the libraries' pages (numpy, Zenoh,
 Python) and Zenoh's shared-memory pool that every process of the run maps too. PSS (``Pss`` of
@@ -67,6 +68,7 @@ class Figures:
     intake_us: float
     pipeline_us: float
     publish_us: float
+    other_us: float  # its Stats, telemetry, and taking the next Sense
     msgs_per_s: float  # peer messages the agents published per wall second
     heard_per_s: float  # peer messages the agents heard (one per receiver) per wall second
     sha: str
@@ -290,6 +292,7 @@ def measure(tree: Path, toml: Path, n: int, zenoh_config: Path | None = None) ->
         intake_us=(r.get("agent_cpu") or {}).get("intake", float("nan")),
         pipeline_us=(r.get("agent_cpu") or {}).get("pipeline", float("nan")),
         publish_us=(r.get("agent_cpu") or {}).get("publish", float("nan")),
+        other_us=(r.get("agent_cpu") or {}).get("other", float("nan")),
         msgs_per_s=sum(a["net"]["sent"] for a in r["agents"].values()) / r["wall_time"],
         heard_per_s=sum(a["net"]["received"] for a in r["agents"].values()) / r["wall_time"],
         sha=r["trajectory_sha256"][:12],
@@ -351,6 +354,7 @@ def main() -> None:
         "a_intake",
         "a_pipe",
         "a_publish",
+        "a_other",
         "msgs/s",
         "heard/s",
         "sha",
@@ -377,6 +381,7 @@ def main() -> None:
                     vals += (f"{f.sense_us:.0f}", f"{f.relay_us:.0f}")
                     vals += (f"{f.wait_us:.0f}", f"{f.physics_us:.0f}", f"{f.cpu_ms:.1f}")
                     vals += (f"{f.intake_us:.0f}", f"{f.pipeline_us:.0f}", f"{f.publish_us:.0f}")
+                    vals += (f"{f.other_us:.0f}",)
                     vals += (f"{f.msgs_per_s:.0f}", f"{f.heard_per_s:.0f}", f.sha)
                     print(" ".join(f"{v:>10}" for v in vals), flush=True)
     if args.against:

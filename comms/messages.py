@@ -103,7 +103,8 @@ class Stats:
     plan_us_max: float = 0.0
     # the CPU the agent's main thread has spent so far per phase of its ticks [µs] ("intake":
     # hearing its peers, "pipeline": the tick itself, "publish": encoding and putting what it
-    # sends), and "ticks", the Senses it acted on; measured, so not reproducible either
+    # sends, "other": its Stats, telemetry, and taking the next Sense), and "ticks", the Senses
+    # it acted on; measured, so not reproducible either
     cpu_us: dict[str, float] = dataclasses.field(default_factory=dict)
 
 

@@ -200,7 +200,7 @@ class RunResult:
     timing: dict[str, float] | None = None  # [us/tick] per phase of the world's loop
     tick_ms: dict[str, float] | None = None  # world's wall time per tick [ms]: p50, p90, p99, max
     # [us/tick] the agents' main threads' CPU per phase of their ticks, mean over the agents that
-    # reported it (messages.Stats.cpu_us): intake, pipeline, publish
+    # reported it (messages.Stats.cpu_us): intake, pipeline, publish, other
     agent_cpu: dict[str, float] | None = None
     rejected: dict[str, int] | None = None  # commands refused, by reason
     commands: dict[str, int] | None = None  # accepted per agent

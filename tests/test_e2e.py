@@ -42,7 +42,7 @@ def test_two_agents_arrive_without_touching(run_cli, name: str) -> None:
         assert m["net"]["received"] > 0  # they really heard each other
     # the agents' own CPU split per tick reached the result: every phase took some
     cpu = r.result["agent_cpu"]
-    assert set(cpu) == {"intake", "pipeline", "publish"} and min(cpu.values()) > 0.0, cpu
+    assert set(cpu) == {"intake", "pipeline", "publish", "other"} and min(cpu.values()) > 0.0, cpu
 
 
 def test_t1_arrives_without_collision(run_cli) -> None:
