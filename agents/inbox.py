@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import threading
 import time
+from typing import Any, Literal
 
+import msgpack
+import msgspec
 import zenoh
 
 from agents.guard import Guard, Rejections
@@ -16,11 +19,34 @@ from comms import messages
 from comms.keys import Keys
 
 _KINDS: dict[str, type[PeerMessage]] = {"pose": messages.Pose, "obstacle": messages.Obstacle}
+_WIRE: dict[str, Any] = {
+    "pose": messages.wire_decoder(messages.Pose),
+    "obstacle": messages.wire_decoder(messages.Obstacle),
+}
+_MAP_HEADS = frozenset([*range(0x80, 0x90), 0xDE, 0xDF])  # msgpack's map headers (first byte)
+_BIN_HEADS = frozenset([0xC4, 0xC5, 0xC6])  # and its bytes' headers
 
 
-def _decode_peer(item: messages.Carried, topic: str) -> PeerMessage:
+class _RelayWire(msgspec.Struct, forbid_unknown_fields=True):
+    """``messages.Relay`` on the wire, its messages left packed (msgspec is as strict as
+    ``messages.decode`` on these fields, and takes the last of repeated keys as it does)."""
+
+    kind: Literal["relay"]
+    version: Literal[messages.Relay.VERSION]  # type: ignore[valid-type]
+    tick: int
+    keys: tuple[str, ...]
+    messages: list[msgspec.Raw]
+
+
+_RELAY = msgspec.msgpack.Decoder(_RelayWire)
+
+
+def _decode_peer(item: messages.Carried | PeerMessage, topic: str) -> PeerMessage:
     """A peer message of ``topic``'s kind, strictly decoded (``messages.DecodeError`` otherwise)
-    from its payload, or from the map a ``Relay`` carried it as."""
+    from its payload, or from the map a ``Relay`` carried it as; one the relay's fast path
+    (``_open_relay``) decoded already is itself."""
+    if type(item) is messages.Pose or type(item) is messages.Obstacle:
+        return item
     if type(item) is bytes:
         if topic == "pose":
             return messages.decode(item, messages.Pose)
@@ -92,18 +118,58 @@ class Inbox:
     def on_relay(self, payload: bytes) -> None:
         """Hear every peer message one ``Relay`` carries, in its order (a malformed relay is
         refused whole, counted by reason)."""
-        try:
-            relay = messages.decode(payload, messages.Relay)
-        except messages.DecodeError as e:
-            self.rejections.add(e.reason)
-            return
-        if len(relay.keys) != len(relay.messages):
-            self.rejections.add("bad-relay")
-            return
+        opened = self._open_relay(payload)
+        if opened is None:  # not the common case: the strict decode, which names the reason
+            try:
+                relay = messages.decode(payload, messages.Relay)
+            except messages.DecodeError as e:
+                self.rejections.add(e.reason)
+                return
+            if len(relay.keys) != len(relay.messages):
+                self.rejections.add("bad-relay")
+                return
+            opened = relay.keys, list(relay.messages)
         with self._cond:
-            for key, item in zip(relay.keys, relay.messages, strict=True):
+            for key, item in zip(*opened, strict=True):
                 self._hear(key, item)
             self._cond.notify_all()
+
+    def _open_relay(self, payload: bytes) -> tuple[tuple[str, ...], list[Any]] | None:
+        """The common case of a relay, by msgspec: its keys, and each message decoded (a peer's
+        Pose or Obstacle on its own key), unpacked (a map on any other key: the checks refuse
+        it, or skip our own, as they would the sample) or as the bytes it was carried as. None
+        when ``messages.decode`` of the relay must decide: whatever it would refuse whole, and
+        any peer map the wire decoder leaves to ``decode``; then nothing here has been heard."""
+        if len(payload) > messages.MAX_PAYLOAD:
+            return None
+        try:
+            relay = _RELAY.decode(payload)
+        except msgspec.MsgspecError:
+            return None
+        if len(relay.keys) != len(relay.messages):
+            return None
+        items: list[Any] = []
+        for key, raw in zip(relay.keys, relay.messages, strict=True):
+            head = memoryview(raw)[0]
+            parts = self._parts.get(key)
+            if parts is None:
+                parts = self._parse(key)
+            if head in _MAP_HEADS:
+                if parts is not None and parts[1] in self._pending and parts[0] in _KINDS:
+                    msg = _WIRE[parts[0]](raw)
+                    if msg is None:
+                        return None
+                    items.append(msg)
+                    continue
+                try:  # checked as the strict decode unpacks it, though it is refused or skipped
+                    items.append(msgpack.unpackb(raw, raw=False, strict_map_key=True))
+                except Exception:  # msgpack raises several unrelated types for garbage
+                    return None
+            elif head in _BIN_HEADS:  # a payload that was no map: decoded, or refused, by _hear
+                items.append(msgspec.msgpack.decode(raw, type=bytes))
+            else:  # neither map nor bytes: the strict decode refuses the whole relay
+                return None
+        return relay.keys, items
 
     @property
     def rejected(self) -> dict[str, int]:
@@ -132,7 +198,7 @@ class Inbox:
             if self._hear(key, payload):
                 self._cond.notify_all()
 
-    def _hear(self, key: str, item: messages.Carried) -> bool:
+    def _hear(self, key: str, item: messages.Carried | PeerMessage) -> bool:
         """Check and buffer one message (under the lock); whether it was taken."""
         parts = self._parts.get(key)
         if parts is None:

@@ -17,9 +17,10 @@ import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, TypeVar, Union
+from typing import Any, ClassVar, Literal, TypeVar, Union
 
 import msgpack
+import msgspec
 import numpy as np
 
 MAX_PAYLOAD = 1 << 20  # [bytes] anything larger is rejected before unpacking
@@ -447,6 +448,43 @@ _SCHEMAS: dict[str, _Schema] = {
 
 
 _FAST: dict[str, Callable[[dict[str, Any]], Any]] = {}  # kind -> its fast decoder (_fast)
+
+
+@functools.cache
+def wire_decoder(cls: type[M]) -> Callable[[Any], M | None]:
+    """A msgspec decoder of one msgpack map of ``cls`` (bytes, or a ``msgspec.Raw`` cut from a
+    relay) for the common case: it returns what :func:`decode` would, or None where ``decode``
+    must decide (anything it does not accept, so every refusal and its reason stay ``decode``'s).
+    For the message kinds whose fields are all str, int, float or bytes and required (Pose,
+    Obstacle); msgspec is as strict as ``decode`` on those (no bool for an int, no float for an
+    int or a str, no str for bytes, no unknown or missing field, the last of repeated keys),
+    except that it lets NaN and infinity through, which this then hands back to ``decode``."""
+    schema = _SCHEMAS[cls.KIND]
+    types_ = {_check_int: int, _check_float: float, _simple(str): str, _simple(bytes): bytes}
+    slots = "__slots__" in cls.__dict__ and not hasattr(cls, "__post_init__")
+    if not slots or schema.required != schema.names or any(chk not in types_ for _, chk in schema.pairs):
+        raise TypeError(f"{cls.__name__} has fields the wire decoder does not take")
+    fields: list[tuple[str, Any]] = [("kind", Literal[cls.KIND]), ("version", Literal[cls.VERSION])]
+    fields += [(name, types_[chk]) for name, chk in schema.pairs]
+    wire = msgspec.defstruct(f"_{cls.__name__}Wire", fields, forbid_unknown_fields=True)
+    # one generated function, as _fast: the wire struct's fields into the message's slots, a
+    # float's finiteness checked inline (v - v is 0.0 only for a finite float)
+    env: dict[str, Any] = {"_cls": cls, "_new": object.__new__, "_dec": msgspec.msgpack.Decoder(wire).decode}
+    env["_err"] = msgspec.MsgspecError
+    body = ["try:", "    w = _dec(raw)", "except _err:", "    return None"]
+    for i, (name, chk) in enumerate(schema.pairs):
+        body.append(f"v{i} = w.{name}")
+        if chk is _check_float:
+            body.append(f"if v{i} - v{i} != 0.0: return None")
+    body.append("o = _new(_cls)")
+    for i, (name, _) in enumerate(schema.pairs):
+        env[f"_s{i}"] = getattr(cls, name).__set__  # the slot's descriptor
+        body.append(f"_s{i}(o, v{i})")
+    body.append("return o")
+    src = "def decode_wire(raw):\n" + "".join(f"    {line}\n" for line in body)
+    exec(compile(src, f"<comms.messages wire decoder of {cls.__name__}>", "exec"), env)
+    decode_wire: Callable[[Any], M | None] = env["decode_wire"]
+    return decode_wire
 
 
 def encode(msg: Message) -> bytes:

@@ -222,3 +222,79 @@ def test_whatever_peers_send_a_relay_is_heard_as_its_samples_would_be(items: lis
     assert relayed.rejected == direct.rejected
     marks = {"b": 30, "c": 30}
     assert relayed.drain(marks) == direct.drain(marks)
+
+
+def _values() -> st.SearchStrategy[object]:
+    """Any msgpack value: numbers, strings, bytes, arrays and maps (keys of any kind too)."""
+    leaves = st.one_of(
+        st.none(), st.booleans(), st.integers(-(2**63), 2**64 - 1), st.floats(), st.text(max_size=6),
+        st.binary(max_size=6),
+    )  # fmt: skip
+    keys = st.one_of(st.text(max_size=6), st.integers(0, 3), st.binary(max_size=3))
+    return st.recursive(
+        leaves,
+        lambda inner: st.one_of(st.lists(inner, max_size=3), st.dictionaries(keys, inner, max_size=3)),
+        max_leaves=8,
+    )
+
+
+@st.composite
+def _forged_relay(draw: st.DrawFn) -> bytes:
+    """A relay as anyone could put it: the world's shape with any keys and messages (maps of a
+    peer's, maps one edit away, any msgpack value, bytes), or a top level one edit away."""
+    n = draw(st.integers(0, 6))
+    keys = [
+        draw(st.sampled_from([K.net("pose", "b"), K.net("obstacle", "c"), K.net("pose", "a"), "x"]))
+        for _ in range(n)
+    ]
+    items = []
+    for i in range(n):
+        kind = draw(st.sampled_from(["peer", "value", "bytes", "own-key"]))
+        if kind == "own-key":  # b's pose on b's key, some field of it odd: non-finite, an int, a bool
+            keys[i] = K.net("pose", "b")
+            body = msgpack.unpackb(_pose("b", draw(st.integers(0, 9)))[1])
+            name = draw(st.sampled_from(["t", "x", "theta", "radius", "seq", "sender"]))
+            body[name] = draw(st.sampled_from([float("nan"), float("inf"), -float("inf"), 1, True, 0.5, "b"]))
+            items.append(msgpack.packb(body, use_bin_type=True))
+        elif kind == "peer":
+            items.append(draw(_payloads()))  # spliced as it is: a map, other msgpack, or garbage
+        elif kind == "value":
+            items.append(msgpack.packb(draw(_values()), use_bin_type=True))
+        else:
+            items.append(msgpack.packb(draw(st.binary(max_size=12)), use_bin_type=True))
+    head = {"kind": "relay", "version": messages.Relay.VERSION, "tick": 1, "keys": keys}
+    edit = draw(st.sampled_from([None, None, None, "version", "extra", "drop", "keys", "count"]))
+    if edit == "version":
+        head["version"] = 1
+    elif edit == "extra":
+        head["more"] = 0
+    elif edit == "drop":
+        del head["tick"]
+    elif edit == "keys":
+        head["keys"] = [*keys[:-1], 7] if keys else [7]
+    elif edit == "count":
+        items = items[:-1]
+    out = msgpack.packb(head, use_bin_type=True)[1:]  # the map's entries, its header made below
+    entries = len(head) + 1
+    return bytes([0x80 | entries]) + out + msgpack.packb("messages") + _array(len(items)) + b"".join(items)
+
+
+def _array(n: int) -> bytes:
+    return msgpack.Packer().pack_array_header(n)
+
+
+@settings(max_examples=400, deadline=None, database=None)
+@given(st.lists(_forged_relay(), min_size=1, max_size=3))
+def test_the_relays_fast_path_decides_as_the_strict_decode_does(relays: list[bytes]) -> None:
+    """The msgspec path (``Inbox._open_relay``) takes only what the strict decode would, and
+    what it takes ends as the strict decode's would: the same refusals by reason, the same
+    messages buffered; anything else it leaves to the strict decode."""
+    fast, strict = Inbox("a", ("b", "c")), Inbox("a", ("b", "c"))
+    strict._open_relay = lambda payload: None  # type: ignore[method-assign]
+    for inbox in (fast, strict):
+        inbox.start({"b": -1, "c": -1})
+        for payload in relays:
+            inbox.on_relay(payload)
+    assert fast.rejected == strict.rejected
+    marks = {"b": 30, "c": 30}
+    assert fast.drain(marks) == strict.drain(marks)
