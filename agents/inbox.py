@@ -41,12 +41,9 @@ class _RelayWire(msgspec.Struct, forbid_unknown_fields=True):
 _RELAY = msgspec.msgpack.Decoder(_RelayWire)
 
 
-def _decode_peer(item: messages.Carried | PeerMessage, topic: str) -> PeerMessage:
+def _decode_peer(item: messages.Carried, topic: str) -> PeerMessage:
     """A peer message of ``topic``'s kind, strictly decoded (``messages.DecodeError`` otherwise)
-    from its payload, or from the map a ``Relay`` carried it as; one the relay's fast path
-    (``_open_relay``) decoded already is itself."""
-    if type(item) is messages.Pose or type(item) is messages.Obstacle:
-        return item
+    from its payload, or from the map a ``Relay`` carried it as."""
     if type(item) is bytes:
         if topic == "pose":
             return messages.decode(item, messages.Pose)
@@ -129,9 +126,13 @@ class Inbox:
                 self.rejections.add("bad-relay")
                 return
             opened = relay.keys, list(relay.messages)
+        take, hear = self._take, self._hear
         with self._cond:
             for key, item in zip(*opened, strict=True):
-                self._hear(key, item)
+                if type(item) is tuple:  # (topic, sender, message), as _open_relay decoded it
+                    take(*item)
+                else:
+                    hear(key, item)
             self._cond.notify_all()
 
     def _open_relay(self, payload: bytes) -> tuple[tuple[str, ...], list[Any]] | None:
@@ -155,11 +156,16 @@ class Inbox:
             if parts is None:
                 parts = self._parse(key)
             if head in _MAP_HEADS:
-                if parts is not None and parts[1] in self._pending and parts[0] in _KINDS:
+                if (
+                    parts is not None
+                    and parts[1] in self._pending
+                    and parts[1] != self.me
+                    and parts[0] in _KINDS
+                ):
                     msg = _WIRE[parts[0]](raw)
                     if msg is None:
                         return None
-                    items.append(msg)
+                    items.append((parts[0], parts[1], msg))  # its key checked: _take's
                     continue
                 try:  # checked as the strict decode unpacks it, though it is refused or skipped
                     items.append(msgpack.unpackb(raw, raw=False, strict_map_key=True))
@@ -198,7 +204,7 @@ class Inbox:
             if self._hear(key, payload):
                 self._cond.notify_all()
 
-    def _hear(self, key: str, item: messages.Carried | PeerMessage) -> bool:
+    def _hear(self, key: str, item: messages.Carried) -> bool:
         """Check and buffer one message (under the lock); whether it was taken."""
         parts = self._parts.get(key)
         if parts is None:
@@ -220,6 +226,11 @@ class Inbox:
         except messages.DecodeError as e:
             self.rejections.add(e.reason)
             return False
+        return self._take(topic, sender, msg)
+
+    def _take(self, topic: str, sender: str, msg: PeerMessage) -> bool:
+        """Buffer one decoded message from a known peer on its own key (under the lock), unless
+        it is spoofed, implausible or out of sequence; whether it was taken."""
         if msg.sender != sender:
             self.rejections.add("spoofed-sender")
             return False
