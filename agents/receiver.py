@@ -71,24 +71,40 @@ class Receiver:
         self.received = 0  # peer net messages heard so far (before the loss model)
         self.dropped = 0  # of those, dropped by the loss model
 
-    def hear(self, heard: Iterable[Heard], sense: messages.Sense) -> None:
+    def hear(self, heard: Iterable[Heard], sense: messages.Sense) -> list[PeerMessage]:
         """Pass each message through its link: a fate per message, in the order given; the
-        copies delivered are queued for the tick their delay says."""
+        copies delivered late are queued for the tick their delay says, and the on-time ones
+        returned, in order (``step`` puts them after what the queue releases now: each was
+        queued after every copy already in it, so that is the order the queue would give)."""
+        links, record, ranges, tick = self.links, self.ledger.record, sense.ranges, sense.tick
+        now: list[PeerMessage] = []
+        dropped = 0
+        n = 0
         for sender, topic, msg in heard:
-            fate = self.links[(sender, topic)].fate(msg.seq, sense.ranges.get(sender, 0.0))
-            self.ledger.record(sender, topic, msg.seq, fate)
-            self.received += 1
+            fate = links[(sender, topic)].fate(msg.seq, ranges.get(sender, 0.0))
+            record(sender, topic, msg.seq, fate)
+            n += 1
             if not fate.delivered:
-                self.dropped += 1
-            for _ in range(fate.copies):
-                self.delayed.push(sense.tick + fate.delay_ticks, msg)
+                dropped += 1
+            elif fate.delay_ticks == 0:
+                now.append(msg)
+                if fate.copies == 2:
+                    now.append(msg)
+            else:
+                for _ in range(fate.copies):
+                    self.delayed.push(tick + fate.delay_ticks, msg)
+        self.received += n
+        self.dropped += dropped
+        return now
 
     def step(
         self, state: pipeline.AgentState, sense: messages.Sense, heard: Iterable[Heard]
     ) -> tuple[pipeline.AgentState, pipeline.Outputs]:
         """One tick: hear ``heard``, run the pipeline on what is due, count what it publishes."""
-        self.hear(heard, sense)
-        state, out = pipeline.tick(state, sense, self.delayed.pop_due(sense.tick), self.config)
+        now = self.hear(heard, sense)
+        due = self.delayed.pop_due(sense.tick)
+        due += now
+        state, out = pipeline.tick(state, sense, due, self.config)
         self.sent += len(out.net)
         return state, out
 
