@@ -143,7 +143,7 @@ def carried(payload: bytes) -> bytes:
 def pack(tick: int, keys: list[str], items: list[bytes]) -> bytes:
     """A ``Relay`` of the ``carried`` items, each spliced in as it is (none re-encoded); it
     decodes to ``messages.Relay(tick, keys, <each item unpacked>)``."""
-    packer = msgpack.Packer(use_bin_type=True)  # one per call: the drain thread packs too
+    packer = msgpack.Packer(use_bin_type=True)  # one per call: a Packer is not thread-safe
     head = {"kind": messages.Relay.KIND, "version": messages.Relay.VERSION, "tick": tick, "keys": keys}
     out = bytearray(packer.pack_map_header(len(head) + 1))
     for name, value in head.items():
