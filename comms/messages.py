@@ -17,11 +17,12 @@ import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, TypeVar, Union
+from typing import Any, ClassVar, TypeVar, Union
 
 import msgpack
-import msgspec
 import numpy as np
+
+from comms import codegen
 
 MAX_PAYLOAD = 1 << 20  # [bytes] anything larger is rejected before unpacking
 Carried = dict[str, Any] | bytes  # a relayed message: its unpacked map, or the payload as published
@@ -382,42 +383,14 @@ _INLINE = {_check_int: "int", _check_float: "float", **{_simple(t): t.__name__ f
 
 
 def _fast(cls: type, pairs: tuple[tuple[str, Check], ...]) -> Callable[[dict[str, Any]], Any]:
-    """The decoder of ``cls`` for the common case, a body with exactly its fields, generated
-    as one function (as ``dataclasses`` generates ``__init__``): int, float, str, bool and bytes
-    fields are checked inline, any other field by its check. It returns None as soon as an
-    inline field is not of its type (or a float is not finite), and the general path then
-    names that field exactly as before, so what is accepted, what it decodes to and every
-    error are unchanged; only a good message costs fewer calls. A slots class without
-    ``__post_init__`` is filled through its slots (``__init__`` would set the same fields).
-    Made on a kind's first decode (``_FAST``): a process compiles only the kinds it hears."""
-    env: dict[str, Any] = {"_cls": cls, "_new": object.__new__}
-    body = []
-    for i, (name, chk) in enumerate(pairs):
-        v, kind = f"v{i}", _INLINE.get(chk)
-        body.append(f"{v} = b[{name!r}]")
-        if kind == "float":  # v - v is 0.0 for every finite float, NaN otherwise; ints convert
-            body.append(f"if type({v}) is not float:")
-            body.append(f"    if type({v}) is not int: return None")
-            body.append(f"    {v} = float({v})")
-            body.append(f"elif {v} - {v} != 0.0: return None")
-        elif kind in ("int", "str", "bool", "bytes"):
-            body.append(f"if type({v}) is not {kind}: return None")
-        else:
-            env[f"_c{i}"] = chk
-            body.append(f"{v} = _c{i}({v}, {name!r})")
-    values = [f"v{i}" for i in range(len(pairs))]
-    if "__slots__" in cls.__dict__ and not hasattr(cls, "__post_init__"):
-        body.append("o = _new(_cls)")
-        for i, (name, _) in enumerate(pairs):
-            env[f"_s{i}"] = getattr(cls, name).__set__  # the slot's descriptor
-            body.append(f"_s{i}(o, v{i})")
-        body.append("return o")
-    else:
-        body.append(f"return _cls({', '.join(values)})")
-    src = "def fast(b):\n" + "".join(f"    {line}\n" for line in body)
-    exec(compile(src, f"<comms.messages fast decoder of {cls.__name__}>", "exec"), env)
-    fast: Callable[[dict[str, Any]], Any] = env["fast"]
-    return fast
+    """The decoder of ``cls`` for the common case, a body with exactly its fields
+    (``codegen.dict_decoder``): int, float, str, bool and bytes fields are checked inline, any
+    other field by its check. It returns None as soon as an inline field is not of its type (or
+    a float is not finite), and the general path then names that field exactly as before, so
+    what is accepted, what it decodes to and every error are unchanged; only a good message
+    costs fewer calls. Made on a kind's first decode (``_FAST``): a process compiles only the
+    kinds it hears."""
+    return codegen.dict_decoder(cls, [(name, _INLINE.get(chk, chk)) for name, chk in pairs])
 
 
 @functools.cache
@@ -453,38 +426,14 @@ _FAST: dict[str, Callable[[dict[str, Any]], Any]] = {}  # kind -> its fast decod
 @functools.cache
 def wire_decoder(cls: type[M]) -> Callable[[Any], M | None]:
     """A msgspec decoder of one msgpack map of ``cls`` (bytes, or a ``msgspec.Raw`` cut from a
-    relay) for the common case: it returns what :func:`decode` would, or None where ``decode``
-    must decide (anything it does not accept, so every refusal and its reason stay ``decode``'s).
-    For the message kinds whose fields are all str, int, float or bytes and required (Pose,
-    Obstacle); msgspec is as strict as ``decode`` on those (no bool for an int, no float for an
-    int or a str, no str for bytes, no unknown or missing field, the last of repeated keys),
-    except that it lets NaN and infinity through, which this then hands back to ``decode``."""
+    relay) for the common case (``codegen.wire_decoder``): what :func:`decode` would return, or
+    None where ``decode`` must decide, so every refusal and its reason stay ``decode``'s. For the
+    kinds whose fields are all required str, int, float or bytes (Pose, Obstacle)."""
     schema = _SCHEMAS[cls.KIND]
     types_ = {_check_int: int, _check_float: float, _simple(str): str, _simple(bytes): bytes}
-    slots = "__slots__" in cls.__dict__ and not hasattr(cls, "__post_init__")
-    if not slots or schema.required != schema.names or any(chk not in types_ for _, chk in schema.pairs):
+    if schema.required != schema.names or any(chk not in types_ for _, chk in schema.pairs):
         raise TypeError(f"{cls.__name__} has fields the wire decoder does not take")
-    fields: list[tuple[str, Any]] = [("kind", Literal[cls.KIND]), ("version", Literal[cls.VERSION])]
-    fields += [(name, types_[chk]) for name, chk in schema.pairs]
-    wire = msgspec.defstruct(f"_{cls.__name__}Wire", fields, forbid_unknown_fields=True)
-    # one generated function, as _fast: the wire struct's fields into the message's slots, a
-    # float's finiteness checked inline (v - v is 0.0 only for a finite float)
-    env: dict[str, Any] = {"_cls": cls, "_new": object.__new__, "_dec": msgspec.msgpack.Decoder(wire).decode}
-    env["_err"] = msgspec.MsgspecError
-    body = ["try:", "    w = _dec(raw)", "except _err:", "    return None"]
-    for i, (name, chk) in enumerate(schema.pairs):
-        body.append(f"v{i} = w.{name}")
-        if chk is _check_float:
-            body.append(f"if v{i} - v{i} != 0.0: return None")
-    body.append("o = _new(_cls)")
-    for i, (name, _) in enumerate(schema.pairs):
-        env[f"_s{i}"] = getattr(cls, name).__set__  # the slot's descriptor
-        body.append(f"_s{i}(o, v{i})")
-    body.append("return o")
-    src = "def decode_wire(raw):\n" + "".join(f"    {line}\n" for line in body)
-    exec(compile(src, f"<comms.messages wire decoder of {cls.__name__}>", "exec"), env)
-    decode_wire: Callable[[Any], M | None] = env["decode_wire"]
-    return decode_wire
+    return codegen.wire_decoder(cls, [(name, types_[chk]) for name, chk in schema.pairs])
 
 
 def encode(msg: Message) -> bytes:
