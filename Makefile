@@ -30,7 +30,7 @@ test: $(STAMP) browser netns-tools
 # The quick loop: lint and the unit and in-process tests of single modules (no real processes).
 FAST := tests/test_messages.py tests/test_control.py tests/test_planners.py tests/test_perception.py \
 	tests/test_localization.py tests/test_scenario.py tests/test_perturb.py tests/test_camera.py \
-	tests/test_planner_scenarios.py tests/test_roster.py tests/test_layout.py tests/test_relay.py tests/test_guard.py
+	tests/test_planner_scenarios.py tests/test_roster.py tests/test_layout.py tests/test_relay.py tests/test_guard.py tests/test_pipeline.py
 test-fast: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy

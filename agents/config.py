@@ -7,8 +7,10 @@ another host. Planner and controller parameters are validated here by their own 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -53,6 +55,16 @@ class AgentConfig:
     resume_seq: int = -1  # on a rejoin: the last net sequence the world saw from this agent
     peer_ttl: float = 2.0  # [s] a peer pose older than this is forgotten [choice]
     obstacle_ttl: float = 1.0  # [s] a shared obstacle older than this is forgotten: the hold time
+
+    @cached_property
+    def camera_reach(self) -> float:
+        """[m] the farthest a valid depth reading's point lies from the camera: the range limit,
+        over the cosine of the widest column's angle when the depth is axial (inf past 87°)."""
+        lim = float(self.perception.max_range)
+        if not self.axial:
+            return lim
+        c = float(np.cos(np.abs(self.angles)).min()) if len(self.angles) else 1.0
+        return lim / c if c > 0.05 else math.inf
 
 
 def _every(rate: float, dt: float) -> int:

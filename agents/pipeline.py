@@ -23,17 +23,6 @@ from comms.schema import TelemetryData
 
 
 @dataclass(frozen=True)
-class PeerPose:
-    x: float  # [m]
-    y: float  # [m]
-    theta: float  # [rad]
-    radius: float  # [m]
-    seq: int
-    t: float  # sim time the sender stamped [s]
-    v: float = 0.0  # forward speed the sender reported [m/s]
-
-
-@dataclass(frozen=True)
 class SharedPoints:
     points: np.ndarray  # (N, 2) world frame [m]
     seq: int
@@ -45,7 +34,8 @@ class AgentState:
     ekf: EkfState
     perception: PerceptionState = field(default_factory=PerceptionState)
     planner_memory: Mapping[str, object] | None = None
-    peers: Mapping[str, PeerPose] = field(default_factory=dict)
+    # each peer's newest Pose message (its x, y, theta, radius, seq, the stamp t and the speed v)
+    peers: Mapping[str, messages.Pose] = field(default_factory=dict)
     shared: Mapping[str, SharedPoints] = field(default_factory=dict)
     seq: int = -1  # last net sequence number published
     done: bool = False
@@ -71,23 +61,24 @@ def initial_state(config: AgentConfig) -> AgentState:
     return AgentState(ekf=ekf_init(config.start, config.ekf), seq=config.resume_seq)
 
 
-def _absorb(state: AgentState, inbox: Sequence[messages.Pose | messages.Obstacle]) -> AgentState:
+def _absorb(
+    state: AgentState, inbox: Sequence[messages.Pose | messages.Obstacle], t: float, config: AgentConfig
+) -> AgentState:
+    """The newest pose and shared obstacle of each peer, those heard now included, less what is
+    older than its time to live at ``t`` [s]. A Pose is kept as it came (frozen): nothing to build."""
     peers, shared = dict(state.peers), dict(state.shared)
     for m in inbox:
         if isinstance(m, messages.Pose):
             old = peers.get(m.sender)
             if old is None or m.seq > old.seq:
-                peers[m.sender] = PeerPose(m.x, m.y, m.theta, m.radius, m.seq, m.t, m.v)
+                peers[m.sender] = m
         else:
             old_s = shared.get(m.sender)
             if old_s is None or m.seq > old_s.seq:
                 shared[m.sender] = SharedPoints(messages.unpack_f32(m.points, 2), m.seq, m.t)
-    return replace(state, peers=peers, shared=shared)
-
-
-def _forget(state: AgentState, t: float, config: AgentConfig) -> AgentState:
-    peers = {k: p for k, p in state.peers.items() if t - p.t <= config.peer_ttl}
-    shared = {k: s for k, s in state.shared.items() if t - s.t <= config.obstacle_ttl}
+    peer_ttl, obstacle_ttl = config.peer_ttl, config.obstacle_ttl
+    peers = {k: p for k, p in peers.items() if t - p.t <= peer_ttl}
+    shared = {k: s for k, s in shared.items() if t - s.t <= obstacle_ttl}
     return replace(state, peers=peers, shared=shared)
 
 
@@ -109,14 +100,28 @@ def _localize(
     return ekf, pose_of(ekf)
 
 
-def _known(state: AgentState, config: AgentConfig) -> Callable[[np.ndarray], np.ndarray]:
-    """Distance from camera points to what the agent already knows: the map and its peers' bodies.
-    A point on a peer that is reporting its pose is that peer (repelled as an agent), not an
-    unknown obstacle; when its messages stop, the camera is what still sees it."""
-    peers = np.array([[p.x, p.y, p.radius] for p in state.peers.values()]).reshape(-1, 3)
+NEAR_SLACK = 0.5  # [m] past the camera's reach and the map margin, a peer cannot be what it sees
+
+
+def _known(
+    agents: np.ndarray, est: tuple[float, float, float], config: AgentConfig
+) -> Callable[[np.ndarray], np.ndarray]:
+    """Distance from camera points to what the agent already knows: the map and its peers' bodies
+    (``agents``: (M, 3) x, y, radius [m]). A point on a peer that is reporting its pose is that
+    peer (repelled as an agent), not an unknown obstacle; when its messages stop, the camera is
+    what still sees it. Only peers whose rim is within the camera's reach (plus the map margin and
+    ``NEAR_SLACK``) of ``est`` take part: a farther one is farther than that from every camera
+    point, so whether a point lies within the margin of what is known is the same with or without
+    it (its distance is all the callers compare; beyond that reach a distance may be the map's
+    where a far peer is nearer)."""
     distances = config.known_map.distances
-    if not len(peers):
+    if len(agents):
+        reach = config.camera_reach + config.perception.map_margin + NEAR_SLACK
+        rim = np.hypot(agents[:, 0] - est[0], agents[:, 1] - est[1]) - agents[:, 2]
+        agents = agents[rim <= reach]
+    if not len(agents):
         return distances
+    peers = agents
 
     def known(points: np.ndarray) -> np.ndarray:
         d = np.hypot(points[:, None, 0] - peers[None, :, 0], points[:, None, 1] - peers[None, :, 1])
@@ -174,9 +179,11 @@ def tick(
 ) -> tuple[AgentState, Outputs]:
     t = sense.t
     ekf, est = _localize(state, sense, config)
-    state = _forget(_absorb(replace(state, ekf=ekf), inbox), t, config)
+    state = _absorb(replace(state, ekf=ekf), inbox, t, config)
     depth = messages.unpack_f32(sense.depth)
-    known = _known(state, config)
+    peers = sorted(state.peers.items())
+    agents = np.array([[p.x, p.y, p.radius] for _, p in peers]).reshape(-1, 3)
+    known = _known(agents, est, config)
     perception, detection = perceive(
         state.perception, depth, config.angles, config.axial, est, t, config.perception, known
     )
@@ -190,10 +197,11 @@ def tick(
     if detection is not None and not all_points:  # with all points, eq. 13's reduction is not used
         points.append(np.array([[detection.x, detection.y]]))
     pts = np.vstack(points) if points else np.zeros((0, 2))
-    agents = np.array([[p.x, p.y, p.radius] for _, p in sorted(state.peers.items())]).reshape(-1, 3)
-    velocities = np.array(  # same rows as agents: world-frame velocity and the pose's stamp
-        [[p.v * np.cos(p.theta), p.v * np.sin(p.theta), p.t] for _, p in sorted(state.peers.items())]
-    ).reshape(-1, 3)
+    velocities = None  # same rows as agents: world-frame velocity and the pose's stamp
+    if getattr(config.planner, "uses_velocities", False):
+        velocities = np.array(
+            [[p.v * np.cos(p.theta), p.v * np.sin(p.theta), p.t] for _, p in peers]
+        ).reshape(-1, 3)
     scan = _scan(depth, est, config) if getattr(config.planner, "uses_scan", False) else None
 
     plan: Plan | None = None

@@ -37,7 +37,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -93,6 +93,7 @@ def _solver(
 @register("mpc")
 @dataclass(frozen=True)
 class Mpc:
+    uses_velocities: ClassVar[bool] = True  # the pipeline fills PlannerView.velocities for it
     horizon: int = 10  # N, steps [-]
     step: float = 0.2  # h, step length [s]
     v_max: float = 0.15  # [m/s] the robot's

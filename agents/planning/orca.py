@@ -32,7 +32,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import cast
+from typing import ClassVar, cast
 
 import numpy as np
 import pyrvo
@@ -73,6 +73,7 @@ def _box(x0: float, y0: float, x1: float, y1: float) -> list[list[float]]:
 @register("orca")
 @dataclass(frozen=True)
 class Orca:
+    uses_velocities: ClassVar[bool] = True  # the pipeline fills PlannerView.velocities for it
     v_max: float = 0.15  # [m/s] the robot's
     radius: float = 0.2  # robot radius [m]
     margin: float = 0.1  # added to every agent's radius [m] (our choice)
