@@ -70,6 +70,7 @@ class WorldRuntime:
         self.sim = Sim(scenario)
         self.ids = [a.id for a in scenario.agents]
         self.known = KnownMap.from_wire(self.sim.geometry.known())  # every agent's map
+        self._configs: dict[str, bytes] = {}  # each agent's encoded first configuration (_on_config)
         self._cmds: queue.Queue[tuple[str, messages.Command]] = queue.Queue(MAX_QUEUED)
         hold_ticks = round(opts.hold_limit / self.sim.dt)  # a late agent's command is held this long
         # who is live, stalled, crashed...: tokens from Zenoh threads, transitions in the loop
@@ -166,17 +167,26 @@ class WorldRuntime:
                 self._viewers_joined.set()
 
     def _on_config(self, query: zenoh.Query) -> None:
+        """An agent's configuration. Before the run starts each agent's is the same whenever it
+        asks, so it is built once (about 10 ms at N = 100, its links to every peer): a hundred
+        agents asking again while the first replies are still being built would otherwise queue
+        more work than a loaded machine can serve, and none would get its reply in time."""
         aid = Keys.last_chunk(str(query.key_expr))
         if aid not in self.ids:
             return
-        setup = AgentSetup.from_wire(agent_config(self.scenario, aid))
-        if self._joined.is_set():  # a rejoin: start a fresh estimator where the robot is now
-            tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
-            setup = dataclasses.replace(setup, resume=Resume(tick, poses[aid], self.intake.seqs[aid]))
-        if self.opts.realtime:  # peer traffic over UDP, where the agent reached us
-            setup = dataclasses.replace(setup, transport=Transport("realtime"))
-        reply = messages.Config(agent=setup.to_wire(), map=self.known.to_wire())
-        query.reply(self.keys.config(aid), messages.encode(reply))
+        rejoin = self._joined.is_set()
+        payload = None if rejoin else self._configs.get(aid)
+        if payload is None:
+            setup = AgentSetup.from_wire(agent_config(self.scenario, aid))
+            if rejoin:  # start a fresh estimator where the robot is now
+                tick, poses = self.sim.tick, self.sim.poses  # the tick's cached truth (never mid-step)
+                setup = dataclasses.replace(setup, resume=Resume(tick, poses[aid], self.intake.seqs[aid]))
+            if self.opts.realtime:  # peer traffic over UDP, where the agent reached us
+                setup = dataclasses.replace(setup, transport=Transport("realtime"))
+            payload = messages.encode(messages.Config(agent=setup.to_wire(), map=self.known.to_wire()))
+            if not rejoin:
+                self._configs[aid] = payload
+        query.reply(self.keys.config(aid), payload)
 
     def _on_scene(self, query: zenoh.Query) -> None:
         geometry = SceneGeometry.from_wire(self.sim.geometry.to_dict()).to_wire()  # checked, same bytes
