@@ -94,18 +94,21 @@ def agent_repulsion(
     if len(agents) == 0:
         return ZERO
     ahead = ZERO if goal is None or prm.agent_tiebreak == "none" else unit(goal[0] - p[0], goal[1] - p[1])
+    d_min, reach, alpha, k_rep = prm.d_min, prm.point_reach, prm.alpha, prm.k_rep
     for x, y, r in agents.tolist():
         dx, dy = p[0] - x, p[1] - y
         c = math.hypot(dx, dy)
         d = c - r  # distance to the other agent's rim [m]
-        if c == 0 or d > horizon:
+        # beyond the reach U is 0: the push would be a signed zero, which leaves the sums as they
+        # are (they start at +0.0 and a sum of finite floats is never -0.0 again), so skip it
+        if c == 0 or d > horizon or d >= reach:
             continue
-        u = danger(d, prm.d_min, prm.point_reach, prm.alpha)
+        u = danger(d, d_min, reach, alpha)
         nx, ny = dx / c, dy / c
         if ahead != ZERO and -(nx * ahead[0] + ny * ahead[1]) >= TIEBREAK_AHEAD:
             nx, ny = unit(nx + ahead[1], ny - ahead[0])  # (ay, -ax) is the right of (ax, ay)
-        fx += prm.k_rep * u * nx
-        fy += prm.k_rep * u * ny
+        fx += k_rep * u * nx
+        fy += k_rep * u * ny
     return fx, fy
 
 

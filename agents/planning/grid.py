@@ -256,8 +256,9 @@ class KnownMap:
         ni, nj = np.divmod(self.nearest_flat[k], cols)
         x0 = self.origin[0] + nj * self.cell
         y0 = self.origin[1] + ni * self.cell
-        dx = pts[:, 0] - np.clip(pts[:, 0], x0, x0 + self.cell)
-        dy = pts[:, 1] - np.clip(pts[:, 1], y0, y0 + self.cell)
+        # np.clip is this (min of max) for finite values, at several times the call overhead
+        dx = pts[:, 0] - np.minimum(np.maximum(pts[:, 0], x0), x0 + self.cell)
+        dy = pts[:, 1] - np.minimum(np.maximum(pts[:, 1], y0), y0 + self.cell)
         free = inside & ~self.occupancy.ravel()[k]
         return np.where(free, np.hypot(dx, dy), 0.0)
 
