@@ -44,6 +44,7 @@ from world.scenario import Scenario
 
 GRACE = 2.0  # [s] between SIGTERM and SIGKILL when stopping children
 WORLD_GONE = 1.0  # [s] the world may take this long to exit after an agent left because it went
+TEMPLATE_EXIT_WAIT = 2.0  # [s] for a template that stopped answering to show how it ended
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,12 @@ class Launch:
     def _template_failure(self, what: str) -> str:
         """One line: what failed, why the template says it did (the tail of its log)."""
         t = self.template
-        status = t.proc.poll() if t is not None else None
+        status = None
+        if t is not None:
+            try:  # its pipe ends as it exits, a moment before its status can be had: give it that
+                status = t.proc.wait(timeout=TEMPLATE_EXIT_WAIT)
+            except subprocess.TimeoutExpired:
+                status = None  # alive, and it did not answer
         state = _describe(status) if status is not None else "did not answer"
         tail = _tail(self.out / "forkserver.log", lines=1)
         return f"{what}: the agents' template {state}" + (f": {tail}" if tail else "")
