@@ -181,7 +181,7 @@ def child_sense(toml: str, ticks: int) -> None:
     ids = list(sim.agents)
     seqs = {a: i for i, a in enumerate(ids)}
     batched = hasattr(sim, "sense_all")
-    split = {"total": 0.0, "readings": 0.0, "cameras": 0.0, "ranges": 0.0}
+    split = {"total": 0.0, "readings": 0.0, "cameras": 0.0, "ranges": 0.0, "step": 0.0}
     clock = time.perf_counter
     for k in range(ticks):
         t0 = clock()
@@ -206,7 +206,10 @@ def child_sense(toml: str, ticks: int) -> None:
             split["readings"] += t2 - t1
             split["cameras"] += t3 - t2
             split["ranges"] += t4 - t3
-        sim.step({a: CommandIn(0.15, 0.2 * ((i + k // 20) % 3 - 1), (), False) for i, a in enumerate(ids)})
+        commands = {a: CommandIn(0.15, 0.2 * ((i + k // 20) % 3 - 1), (), False) for i, a in enumerate(ids)}
+        t5 = clock()
+        sim.step(commands)  # the world's physics phase: pymunk, then the metrics
+        split["step"] += clock() - t5
     print(json.dumps({key: v / ticks * 1e3 for key, v in split.items()}))  # [ms/tick]
 
 
@@ -214,20 +217,31 @@ def sensing(trees: list[Path], ns: list[int], ticks: int, repeat: int, d: Path) 
     """``--sensing``: the in-process sensing phase per tree and N, interleaved."""
     import swarm
 
-    print(f"{'tree':>8} {'N':>4} {'ms/tick':>8} {'us/agent':>8} {'readings':>8} {'cameras':>8} {'ranges':>8}")
+    print(
+        f"{'tree':>8} {'N':>4} {'ms/tick':>8} {'us/agent':>8} {'readings':>8} {'cameras':>8} {'ranges':>8}"
+        f" {'step':>8}"
+    )
     for n in ns:
         toml = swarm.write(n, d / f"swarm-{n}.toml")
         got: dict[Path, list[float]] = {t: [] for t in trees}
+        steps: dict[Path, list[float]] = {t: [] for t in trees}
         for _ in range(repeat):
             for tree in reversed(trees):
                 r = in_tree(tree, [str(HERE / "scale.py"), "--child-sense", str(toml), str(ticks)])
                 got[tree].append(r["total"])
+                steps[tree].append(r.get("step", float("nan")))  # an older tree's child may not time it
                 name = "this" if tree == ROOT else "against"
-                parts = " ".join(f"{r[k]:8.2f}" for k in ("readings", "cameras", "ranges"))
+                parts = " ".join(
+                    f"{r.get(k, float('nan')):8.2f}" for k in ("readings", "cameras", "ranges", "step")
+                )
                 print(f"{name:>8} {n:4d} {r['total']:8.2f} {r['total'] / n * 1e3:8.0f} {parts}", flush=True)
         if len(trees) > 1:
             ratio = statistics.median(got[ROOT]) / statistics.median(got[trees[1]])
-            print(f"  N={n}: sensing per tick this / against x{ratio:.2f} (medians of {repeat})")
+            step = statistics.median(steps[ROOT]) / statistics.median(steps[trees[1]])
+            print(
+                f"  N={n}: sensing per tick this / against x{ratio:.2f}, "
+                f"step x{step:.2f} (medians of {repeat})"
+            )
 
 
 def child_intake(n: int) -> None:

@@ -1,5 +1,6 @@
-"""The pipeline's shortcuts keep what it decides: only peers within the camera's reach take part
-in "is this camera point something the agent knows?" (``pipeline._known``)."""
+"""Shortcuts that keep what is decided: only peers within the camera's reach take part in "is
+this camera point something the agent knows?" (``pipeline._known``), and the world checks only
+the pairs of agents that could set a new closest approach (``world.metrics``)."""
 
 from __future__ import annotations
 
@@ -80,3 +81,36 @@ def test_only_peers_within_reach_decide_what_the_camera_sees_and_the_decision_is
     np.testing.assert_array_equal(got > margin, every > margin)
     near = got <= margin + pipeline.NEAR_SLACK  # a peer left out lies farther than that
     np.testing.assert_array_equal(got[near], every[near])
+
+
+# --- the world's closest approaches --------------------------------------------------------------
+
+position = st.tuples(st.floats(0.0, 20.0), st.floats(0.0, 20.0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(9, 40).flatmap(
+        lambda n: st.lists(st.lists(position, min_size=n, max_size=n), min_size=1, max_size=6)
+    )
+)
+def test_closest_approaches_picked_by_numpy_are_every_pairs(ticks: list[list[tuple[float, float]]]) -> None:
+    """``Metrics`` with many agents checks only the pairs numpy picks: each agent's closest
+    approach after every tick is bitwise the one of checking every pair."""
+    from world import metrics
+
+    ids = [f"r{i:02d}" for i in range(len(ticks[0]))]
+    picked, every = (
+        metrics.Metrics(dict.fromkeys(ids, (0.0, 0.0))),
+        metrics.Metrics(dict.fromkeys(ids, (0.0, 0.0))),
+    )
+    for k, tick in enumerate(ticks):
+        poses = {a: (x, y, 0.0) for a, (x, y) in zip(ids, tick, strict=True)}
+        picked._closest(ids, poses)
+        scan, metrics.PAIR_SCAN = metrics.PAIR_SCAN, 1 << 30  # every pair, in Python
+        try:
+            every._closest(ids, poses)
+        finally:
+            metrics.PAIR_SCAN = scan
+        got = [picked.tracks[a].min_agent_distance for a in ids]
+        assert got == [every.tracks[a].min_agent_distance for a in ids], k

@@ -11,6 +11,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from comms.loss import expand
 
 ARRIVE_RADIUS = 0.2  # [m] true distance to the goal that counts as arrived [choice]
@@ -26,6 +28,8 @@ DV_DEADBAND = 0.01  # [m/s per tick] = 0.1 m/s^2 at dt = 0.1 s: the controller's
 # (a deadlock, a local minimum); ``longest_stall``: the longest such interval before arrival [s].
 STALL_PROGRESS = 0.1  # [m]
 STALL_WINDOW = 30.0  # [s]
+PAIR_SCAN = 8  # [agents] above this many, numpy picks the pairs that could set a new closest approach
+PAIR_SLACK = 1e-6  # [m] added to each closest approach so far when picking those pairs
 
 
 @dataclass
@@ -74,6 +78,27 @@ class Metrics:
         self._hash = hashlib.sha256()
         self.collisions = 0
         self.ticks = 0
+
+    def _closest(self, ids: list[str], poses: Mapping[str, tuple[float, float, float]]) -> None:
+        """Each agent's nearest approach to another so far (centre to centre [m]), by
+        ``math.hypot`` of every pair that could lower either one's: a pair farther apart than
+        both their closest approaches so far (by more than ``PAIR_SLACK``, far above the error
+        of the squared distances that pick them) changes neither, and the mins are the same."""
+        tracks = [self.tracks[a] for a in ids]
+        if len(ids) <= PAIR_SCAN:
+            pairs: Any = [(i, j) for i in range(len(ids)) for j in range(i + 1, len(ids))]
+        else:
+            xy = np.array([poses[a][:2] for a in ids])
+            d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2)
+            m = np.array([tr.min_agent_distance for tr in tracks]) + PAIR_SLACK
+            near = np.triu(d2 <= np.maximum.outer(m, m) ** 2, 1)
+            pairs = zip(*np.nonzero(near), strict=True)
+        for i, j in pairs:
+            a, b = poses[ids[i]], poses[ids[j]]
+            d = math.hypot(a[0] - b[0], a[1] - b[1])
+            ta, tb = tracks[i], tracks[j]
+            ta.min_agent_distance = min(ta.min_agent_distance, d)
+            tb.min_agent_distance = min(tb.min_agent_distance, d)
 
     def record(
         self,
@@ -132,11 +157,7 @@ class Metrics:
                 if len(estimates[aid]) >= 3:
                     tr.heading_sq += math.remainder(estimates[aid][2] - sth, math.tau) ** 2
                 tr.loc_n += 1
-        for i, a in enumerate(ids):
-            for b in ids[i + 1 :]:
-                d = math.hypot(poses[a][0] - poses[b][0], poses[a][1] - poses[b][1])
-                self.tracks[a].min_agent_distance = min(self.tracks[a].min_agent_distance, d)
-                self.tracks[b].min_agent_distance = min(self.tracks[b].min_agent_distance, d)
+        self._closest(ids, poses)
         for pair in collisions:
             self.collisions += 1
             for name in pair:

@@ -18,6 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
+try:  # the C calls behind Body.angle and Body.velocity, without pymunk's Python layers (~2 µs a call)
+    from pymunk._chipmunk_cffi import lib as _chipmunk
+except ImportError:  # another pymunk: the public properties, which make the same calls
+    _chipmunk = None
+
 from world.maps import Circle, MapGeometry, Polygon
 from world.scenario import MoverSpec
 
@@ -149,12 +154,26 @@ class Physics:
             body.position = (x0, y0)
             body.velocity = ((x1 - x0) / self.dt, (y1 - y0) / self.dt)
         h = self.dt / self.substeps
+        drive = []  # (body, its control body, v [m/s]) of every agent
+        for aid, body in self.bodies.items():
+            v, w = commands.get(aid, (0.0, 0.0))
+            control = self._controls[aid]
+            control.angular_velocity = w  # a kinematic body keeps the velocity it is given
+            drive.append((body, control, v))
+        cos, sin = math.cos, math.sin
+        if _chipmunk is not None:  # 10 substeps x N agents: the world's own per-tick Python
+            get_angle, set_velocity = _chipmunk.cpBodyGetAngle, _chipmunk.cpBodySetVelocity
+            handles = [(body._body, control._body, v) for body, control, v in drive]
+            for _ in range(self.substeps):
+                for b, c, v in handles:  # the pull along the body's heading, as it turns
+                    a = get_angle(b)
+                    set_velocity(c, (v * cos(a), v * sin(a)))
+                self.space.step(h)
+            return self.new_collisions
         for _ in range(self.substeps):
-            for aid, body in self.bodies.items():
-                v, w = commands.get(aid, (0.0, 0.0))
-                control = self._controls[aid]
-                control.velocity = (v * math.cos(body.angle), v * math.sin(body.angle))
-                control.angular_velocity = w
+            for body, control, v in drive:
+                a = body.angle
+                control.velocity = (v * cos(a), v * sin(a))
             self.space.step(h)
         return self.new_collisions
 
