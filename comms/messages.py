@@ -57,7 +57,7 @@ class Sense:
     fix: tuple[float, ...] | None  # absolute position fix (x, y) [m], when one is due
     depth: bytes  # float32 LE, one value per column [m]; 0 = no reading
     watermarks: dict[str, int]  # peer id -> highest net seq published by the end of tick k-1
-    ranges: dict[str, float]  # peer id -> true distance [m]: the radio channel's geometry, for range limits
+    ranges: dict[str, float]  # peer id -> true distance [m], for range limits; {} with none (Sim.ranged)
     true_pose: tuple[float, ...] | None = None  # (x, y, heading) [m, m, rad], localization = "truth"
 
 

@@ -104,12 +104,16 @@ def test_swarm_scenario_is_the_one_its_file_holds(tmp_path: Path) -> None:
     assert load_scenario(str(path)) == swarm.scenario(30, duration=5.0)
 
 
-@pytest.mark.parametrize("name", ["t3", "t7", "t8", "s5-opposite", "kidnap", "swarm-30"])
-def test_batched_senses_are_the_bytes_of_one_sense_per_agent(name: str) -> None:
+@pytest.mark.parametrize("name", ["t3", "t7", "t8", "s5-opposite", "kidnap", "swarm-30", "swarm-30-ranged"])
+def test_batched_senses_are_the_bytes_of_one_sense_per_agent(name: str, tmp_path: Path) -> None:
     """``Sim.sense_all`` (world.sensing: batched cameras, spliced packing) against
     ``encode(Sim.sense(a, ...))`` per agent, on two sims stepped alike: pinhole and 360° cameras,
-    people, a box one agent cannot see, a kidnap, 30 agents; varying watermarks."""
-    s = swarm.scenario(30, 10.0) if name == "swarm-30" else load_scenario(name)
+    people, a box one agent cannot see, a kidnap, 30 agents, with a radio range (then the
+    Senses carry the peers' distances); varying watermarks."""
+    if name == "swarm-30-ranged":
+        s = load_scenario(str(swarm.write(30, tmp_path / "swarm.toml", 10.0)), ["comms.pose.range=6.0"])
+    else:
+        s = swarm.scenario(30, 10.0) if name == "swarm-30" else load_scenario(name)
     batched, serial = Sim(s), Sim(s)
     ids = list(batched.agents)
     seqs = {a: 3 * i - 1 for i, a in enumerate(ids)}
@@ -120,6 +124,24 @@ def test_batched_senses_are_the_bytes_of_one_sense_per_agent(name: str) -> None:
         batched.step(cmd)
         serial.step(cmd)
         seqs = {a: v + k % 2 for a, v in seqs.items()}
+
+
+def test_a_range_limit_cuts_the_links_beyond_it_and_no_limit_sends_no_distances() -> None:
+    """The Senses carry the peers' true distances only in a run with a range limit, and the
+    limit still cuts what lies beyond it (T3's robots pass within 3 m of each other, not always)."""
+    free, ranged = Sim(load_scenario("t3")), Sim(load_scenario("t3", ["comms.pose.range=3.0"]))
+    assert not free.ranged and ranged.ranged
+    assert free.sense("a", {"b": 0}).ranges == {} and ranged.sense("a", {"b": 0}).ranges["b"] > 3.0
+    links = {
+        limit: run_local(load_scenario("t3", limit)).result["agents"]["b"]["net"]["links"]["a"]["pose"]
+        for limit in ((), ("comms.pose.range=3.0",))
+    }
+    assert links[()]["out_of_range"] == 0 and links[()]["delivered"] == links[()]["received"]
+    cut = links[("comms.pose.range=3.0",)]
+    assert (
+        0 < cut["out_of_range"] < cut["received"]
+        and cut["delivered"] + cut["out_of_range"] == cut["received"]
+    )
 
 
 def test_command_decode_fast_path_refuses_and_names_like_before() -> None:

@@ -247,14 +247,14 @@ class BatchSensing:
         wm_pairs = [k + _packb(watermarks[a]) for k, a in zip(self.keys, ids, strict=True)]
         wm_at = np.concatenate([[0], np.cumsum([len(p) for p in wm_pairs])]).tolist()
         wm_all = b"".join(wm_pairs)
-        range_rows = self._range_rows(poses)
+        range_rows = self._range_rows(poses) if sim.ranged else None
+        no_ranges = self._ranges_key + _map_header(0)  # Sim.ranged: none in this run
         start = self._start.tolist()
         peers = self._peers_header
         out = []
         for i, a in enumerate(ids):
             r = sim.readings(a)
             truth = sim.poses[a] if sim.agents[a].localization == "truth" else None
-            row = range_rows[i]
             out.append(
                 b"".join(
                     (
@@ -277,10 +277,16 @@ class BatchSensing:
                         peers,
                         wm_all[: wm_at[i]],
                         wm_all[wm_at[i + 1] :],
-                        self._ranges_key,
-                        peers,
-                        row[: start[i]].tobytes(),
-                        row[start[i + 1] :].tobytes(),
+                        *(
+                            (no_ranges,)
+                            if range_rows is None
+                            else (
+                                self._ranges_key,
+                                peers,
+                                range_rows[i, : start[i]].tobytes(),
+                                range_rows[i, start[i + 1] :].tobytes(),
+                            )
+                        ),
                         self._truth_key,
                         _packb(truth),
                     )

@@ -69,6 +69,12 @@ class Sim:
         self._segments = {a.id: self.geometry.segments(a.id) for a in scenario.agents}
         self._static_circles = {a.id: self.geometry.circles(a.id) for a in scenario.agents}
         self.metrics = Metrics({a.id: a.goal for a in scenario.agents})
+        # a Sense carries the true distance to every peer only where it counts: for a link's
+        # range limit; with none in the run (the default) it carries none (an N^2 a tick)
+        comms = scenario.comms
+        self.ranged = any(math.isfinite(c.link.range) for c in (comms.pose, comms.obstacle)) or any(
+            "range" in o.link for o in comms.links
+        )
         self.tick = 0
         self.t = 0.0  # sim time at the start of the current tick [s]
         self.prev = self.physics.poses()  # true poses at the start of the previous tick
@@ -106,7 +112,7 @@ class Sim:
             fix=r.fix,
             depth=messages.pack_f32(self.depth(aid)),
             watermarks=dict(watermarks),
-            ranges={p: self.distance(aid, p) for p in watermarks},
+            ranges={p: self.distance(aid, p) for p in watermarks} if self.ranged else {},
             true_pose=truth,
         )
 
