@@ -121,11 +121,10 @@ def _known(
         agents = agents[rim <= reach]
     if not len(agents):
         return distances
-    peers = agents
 
     def known(points: np.ndarray) -> np.ndarray:
-        d = np.hypot(points[:, None, 0] - peers[None, :, 0], points[:, None, 1] - peers[None, :, 1])
-        return np.minimum(distances(points), (d - peers[None, :, 2]).min(axis=1))
+        d = np.hypot(points[:, None, 0] - agents[None, :, 0], points[:, None, 1] - agents[None, :, 1])
+        return np.minimum(distances(points), (d - agents[None, :, 2]).min(axis=1))
 
     return known
 
