@@ -14,6 +14,7 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pymunk
@@ -32,6 +33,14 @@ MAX_FORCE = 60.0  # [N] bounded traction of the pivot joint
 MAX_TORQUE = 10.0  # [N m] bounded torque of the gear joint
 STATIC_FILTER = pymunk.ShapeFilter(categories=0b1)  # what static shapes are
 STATIC_ONLY = pymunk.ShapeFilter(mask=0b1)  # a query that sees only static shapes
+
+
+def _angle(body: pymunk.Body) -> float:
+    return body.angle
+
+
+def _set_velocity(body: pymunk.Body, velocity: tuple[float, float]) -> None:
+    body.velocity = velocity
 
 
 @dataclass(frozen=True)
@@ -163,17 +172,14 @@ class Physics:
         cos, sin = math.cos, math.sin
         if _chipmunk is not None:  # 10 substeps x N agents: the world's own per-tick Python
             get_angle, set_velocity = _chipmunk.cpBodyGetAngle, _chipmunk.cpBodySetVelocity
-            handles = [(body._body, control._body, v) for body, control, v in drive]
-            for _ in range(self.substeps):
-                for b, c, v in handles:  # the pull along the body's heading, as it turns
-                    a = get_angle(b)
-                    set_velocity(c, (v * cos(a), v * sin(a)))
-                self.space.step(h)
-            return self.new_collisions
+            handles: list[tuple[Any, Any, float]] = [(b._body, c._body, v) for b, c, v in drive]
+        else:
+            get_angle, set_velocity = _angle, _set_velocity
+            handles = drive
         for _ in range(self.substeps):
-            for body, control, v in drive:
-                a = body.angle
-                control.velocity = (v * cos(a), v * sin(a))
+            for b, c, v in handles:  # the pull along the body's heading, as it turns
+                a = get_angle(b)
+                set_velocity(c, (v * cos(a), v * sin(a)))
             self.space.step(h)
         return self.new_collisions
 

@@ -106,6 +106,7 @@ class BatchSensing:
             "kind", messages.Sense.KIND, "version", messages.Sense.VERSION
         )
         self._peers_header = _map_header(n - 1)
+        self._no_ranges = _map_header(0)  # the ranges map of a run with no range limit (Sim.ranged)
         self._wm_key, self._ranges_key, self._truth_key = (
             _packb("watermarks"),
             _packb("ranges"),
@@ -248,13 +249,18 @@ class BatchSensing:
         wm_at = np.concatenate([[0], np.cumsum([len(p) for p in wm_pairs])]).tolist()
         wm_all = b"".join(wm_pairs)
         range_rows = self._range_rows(poses) if sim.ranged else None
-        no_ranges = self._ranges_key + _map_header(0)  # Sim.ranged: none in this run
         start = self._start.tolist()
         peers = self._peers_header
         out = []
         for i, a in enumerate(ids):
             r = sim.readings(a)
             truth = sim.poses[a] if sim.agents[a].localization == "truth" else None
+            if range_rows is None:  # Sim.ranged: no distances in this run
+                ranges = self._no_ranges
+            else:
+                ranges = b"".join(
+                    (peers, range_rows[i, : start[i]].tobytes(), range_rows[i, start[i + 1] :].tobytes())
+                )
             out.append(
                 b"".join(
                     (
@@ -277,16 +283,8 @@ class BatchSensing:
                         peers,
                         wm_all[: wm_at[i]],
                         wm_all[wm_at[i + 1] :],
-                        *(
-                            (no_ranges,)
-                            if range_rows is None
-                            else (
-                                self._ranges_key,
-                                peers,
-                                range_rows[i, : start[i]].tobytes(),
-                                range_rows[i, start[i + 1] :].tobytes(),
-                            )
-                        ),
+                        self._ranges_key,
+                        ranges,
                         self._truth_key,
                         _packb(truth),
                     )
